@@ -12,7 +12,9 @@ State machine:
   battery above COM_ARM_BAT_MIN, the current mode can run: OFFBOARD needs a fresh setpoint).
   Home is set at arming. Forced arming still runs the checks (current PX4, MAVLink source).
 * AUTO.TAKEOFF climbs at MPC_TKO_SPEED to MIS_TAKEOFF_ALT (or the commanded altitude) above home,
-  then AUTO.LOITER holds the take-off point.
+  then AUTO.LOITER holds the take-off point. As PX4, a NAV_TAKEOFF altitude that is missing or
+  below home + MIS_TAKEOFF_ALT is raised to it ("Using minimum takeoff altitude: 2.50 m"), never
+  refused; a vehicle already higher keeps its altitude ("Already higher than takeoff altitude").
 * AUTO.LOITER holds the position where it was entered; AUTO.LAND descends at the current
   position (MPC_Z_VEL_MAX_DN above MPC_LAND_ALT1, MPC_LAND_SPEED below MPC_LAND_ALT2); AUTO.RTL
   climbs to RTL_RETURN_ALT, returns above home at MPC_XY_CRUISE and lands.
@@ -111,6 +113,7 @@ _NAN = float("nan")
 _OFFBOARD_FRESH_S = 0.5
 _SETPOINT_PERIOD_S = 0.02  # setpoint() is called at the 50 Hz position-loop rate
 _ESTIMATOR_READY_S = 1.0
+_TAKEOFF_MIN_ALT_QUIET_M = 0.1  # PX4 raises a take-off altitude this close to the minimum silently
 
 _MODE_NAMES = {
     (MAIN_MODE_MANUAL, 0): "MANUAL",
@@ -471,21 +474,37 @@ class Commander:
         return text
 
     def takeoff(self, altitude_m: float | None = None) -> Reply:
-        """MAV_CMD_NAV_TAKEOFF: climb to altitude_m [m] above home (None or NaN:
-        MIS_TAKEOFF_ALT). Accepted disarmed too (the vehicle climbs once armed), as PX4."""
-        alt = self.params.get("MIS_TAKEOFF_ALT")
-        if altitude_m is not None:
-            try:
-                a = float(altitude_m)
-            except (TypeError, ValueError):
-                a = _NAN
-            if math.isfinite(a):
-                if a <= 0.0:
-                    return Reply(MavResult.DENIED, [self._t(
-                        SEVERITY_CRITICAL, f"Takeoff altitude must be above home, got {a:g} m")])
-                alt = a
+        """MAV_CMD_NAV_TAKEOFF: climb to altitude_m [m] above home (the MAVLink server turns
+        PX4's AMSL param7 into it). Accepted disarmed too (the vehicle climbs once armed), as PX4.
+
+        Never refused for its altitude: PX4's rule (navigator takeoff.cpp) takes home +
+        MIS_TAKEOFF_ALT as the minimum. None, NaN or not a number: the minimum, with the info
+        "Using minimum takeoff altitude: %.2f m" (MIS_TAKEOFF_ALT); below the minimum: raised to
+        it, with that text as critical when the request was more than 0.1 m too low (PX4 says
+        nothing within 10 cm). Already higher than the altitude: the vehicle keeps its own
+        ("Already higher than takeoff altitude", critical, when the mode is entered).
+        """
+        min_alt = self.params.get("MIS_TAKEOFF_ALT")
+        minimum_text = f"Using minimum takeoff altitude: {min_alt:.2f} m"
+        try:
+            a = float(altitude_m) if altitude_m is not None else _NAN
+        except (TypeError, ValueError):
+            a = _NAN
+        texts: list[tuple[int, str]] = []
+        if not math.isfinite(a):
+            alt = min_alt
+            texts.append(self._t(SEVERITY_INFO, minimum_text))
+        elif a < min_alt:
+            alt = min_alt
+            if a < min_alt - _TAKEOFF_MIN_ALT_QUIET_M:
+                texts.append(self._t(SEVERITY_CRITICAL, minimum_text))
+        else:
+            alt = a
         self._takeoff_alt = alt
-        return self._switch(MAIN_MODE_AUTO, SUB_MODE_AUTO_TAKEOFF, reject_text=True)
+        reply = self._switch(MAIN_MODE_AUTO, SUB_MODE_AUTO_TAKEOFF, reject_text=True)
+        if reply.result == MavResult.ACCEPTED:
+            reply.statustexts[:0] = texts
+        return reply
 
     def land(self) -> Reply:
         """MAV_CMD_NAV_LAND: AUTO.LAND at the current position."""
@@ -515,8 +534,8 @@ class Commander:
             if (main, sub) not in _MODE_NAMES or sub == SUB_MODE_AUTO_READY:
                 return Reply(MavResult.TEMPORARILY_REJECTED,
                              [self._t(SEVERITY_CRITICAL, "Unsupported auto mode")])
-            if sub == SUB_MODE_AUTO_TAKEOFF:
-                self._takeoff_alt = self.params.get("MIS_TAKEOFF_ALT")
+            if sub == SUB_MODE_AUTO_TAKEOFF:  # PX4: no take-off altitude, the minimum
+                return self.takeoff(None)
         elif (main, 0) in _MODE_NAMES:
             sub = 0
         else:
@@ -554,7 +573,7 @@ class Commander:
             alt = self._takeoff_alt
             target_z = home_z - alt
             if target_z > pos[2] and not self.landed:
-                self._say(SEVERITY_INFO, "Already higher than takeoff altitude")
+                self._say(SEVERITY_CRITICAL, "Already higher than takeoff altitude")
                 target_z = pos[2]
             self._task_target = (pos[0], pos[1], target_z)
         elif main == MAIN_MODE_AUTO and sub == SUB_MODE_AUTO_RTL:
