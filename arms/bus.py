@@ -168,15 +168,49 @@ class PayloadError(ValueError):
     """A payload on the bus is malformed; the message names the key and the field."""
 
 
-def decode_json_object(payload: bytes | bytearray | memoryview, key: str) -> dict[str, Any]:
-    """Decode a JSON object payload, or raise :class:`PayloadError`."""
+def decode_json_object(
+    payload: bytes | bytearray | memoryview, key: str, *, max_bytes: int = 1 << 20
+) -> dict[str, Any]:
+    """Decode a JSON object payload, or raise :class:`PayloadError` (never anything else).
+
+    Hostile payloads are refused with a message naming the problem: over ``max_bytes`` (1 MiB,
+    checked before parsing), empty, not UTF-8, not JSON, nested too deeply for the parser (a
+    RecursionError caught), an integer too large for a float (more than 308 digits: the field
+    readers turn numbers into floats), or not an object. NaN and Infinity literals inside an
+    object are read (Python's json does) and judged field by field by the readers.
+    """
+    size = payload.nbytes if isinstance(payload, memoryview) else len(payload)
+    if size > max_bytes:
+        raise PayloadError(
+            f"{key}: payload is too large ({size} bytes, over the cap of {max_bytes} bytes"
+            f"{' = 1 MiB' if max_bytes == 1 << 20 else ''})")
+    if size == 0:
+        raise PayloadError(f"{key}: payload is empty (not JSON)")
     data = bytes(payload)
     try:
         obj = orjson.loads(data)  # strict RFC 8259, several times faster than json
     except orjson.JSONDecodeError:
-        try:  # what orjson refuses but json reads (NaN and Infinity literals, huge integers)
-            obj = json.loads(data.decode("utf-8"))  # goes on to be judged field by field
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        # what orjson refuses but json reads (NaN and Infinity literals, integers over 64 bits)
+        # goes on to be judged field by field
+        try:
+            text = data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise PayloadError(f"{key}: payload is not valid UTF-8 ({exc})") from exc
+
+        def parse_int(digits: str) -> int:
+            n = len(digits) - digits.startswith("-")
+            if n > 308:  # float() of it could overflow; int() refuses over 4300 digits
+                raise PayloadError(
+                    f"{key}: payload has an integer too large for a number ({n} digits)")
+            return int(digits)
+
+        try:
+            obj = json.loads(text, parse_int=parse_int)
+        except RecursionError:
+            raise PayloadError(
+                f"{key}: payload is nested too deeply (arrays/objects beyond the parser's "
+                "recursion limit)") from None
+        except json.JSONDecodeError as exc:
             raise PayloadError(f"{key}: payload is not JSON ({exc})") from exc
     if not isinstance(obj, dict):
         raise PayloadError(f"{key}: payload must be a JSON object, got {type(obj).__name__}")
