@@ -74,26 +74,39 @@ def plot(
         typer.echo(f"wrote {p}")
 
 
+#: The notice of ``log export --csv`` (the option's old name; ``plot`` has always said --out).
+CSV_DEPRECATED = "warning: `companion log export --csv DIR` is deprecated, use --out DIR"
+
+
 @app.command("export")
 def export(
+    ctx: typer.Context,
     file: Annotated[Path, typer.Argument(help="flight log (.mcap)")],
-    csv: Annotated[Path, typer.Option("--csv", help="directory for the CSV files")],
+    out: Annotated[Path | None, typer.Option("--out", "-o", help="directory for the CSV files (required)")] = None,
     topics: Annotated[list[str] | None, typer.Option("--topics", "-t", help="topics to export (repeat or comma-separate)")] = None,
     start: Annotated[float | None, typer.Option("--start", help="keep messages from this log time (s)")] = None,
     end: Annotated[float | None, typer.Option("--end", help="keep messages up to this log time (s)")] = None,
+    csv: Annotated[Path | None, typer.Option("--csv", hidden=True, help="deprecated: --out")] = None,
 ) -> None:
     """One CSV per topic, nested fields flattened (like pyulog's ulog2csv)."""
     from companion.flightlog.export import ExportError, export_csv
 
+    if csv is not None:
+        typer.echo(CSV_DEPRECATED, err=True)
+        if out is not None and out != csv:
+            ctx.fail(f"--csv {csv} and --out {out} name two directories; give --out only")
+        out = csv
+    if out is None:
+        ctx.fail("Missing option '--out' (the directory for the CSV files).")
     log = _open(file)
     names = [t for item in topics or [] for t in item.split(",") if t.strip()]
     try:
-        paths = export_csv(log, csv, topics=names or None, start_s=start, end_s=end)
+        paths = export_csv(log, out, topics=names or None, start_s=start, end_s=end)
     except ExportError as e:
         typer.echo(f"error: {e}", err=True)
         raise typer.Exit(2) from None
     except OSError as e:
-        typer.echo(f"error: cannot write the CSV files in {csv}: {e.strerror or e}", err=True)
+        typer.echo(f"error: cannot write the CSV files in {out}: {e.strerror or e}", err=True)
         raise typer.Exit(1) from None
     for p in paths:
         typer.echo(f"wrote {p}")

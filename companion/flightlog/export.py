@@ -1,4 +1,4 @@
-"""`companion log export --csv DIR`: one CSV per topic, nested fields flattened (as pyulog's
+"""`companion log export --out DIR`: one CSV per topic, nested fields flattened (as pyulog's
 ulog2csv does for ULog files).
 
 Columns: ``log_time_s`` (the MCAP log time, s), ``sequence``, then every field flattened with dots

@@ -115,7 +115,7 @@ def _rows(path: Path) -> list[dict[str, str]]:
 def test_export_csv_values_and_window(synth: tuple[Path, dict], tmp_path: Path) -> None:
     path, truth = synth
     out = tmp_path / "csv"
-    r = CliRunner().invoke(app, ["log", "export", str(path), "--csv", str(out), "--topics", "/tasks,state/joints",
+    r = CliRunner().invoke(app, ["log", "export", str(path), "--out", str(out), "--topics", "/tasks,state/joints",
                                  "--start", "1.5", "--end", "2.5"])
     assert r.exit_code == 0, r.output
     assert sorted(p.name for p in out.iterdir()) == ["synth_state_joints.csv", "synth_tasks.csv"]
@@ -133,7 +133,7 @@ def test_export_csv_values_and_window(synth: tuple[Path, dict], tmp_path: Path) 
     assert list(j[0])[:4] == ["log_time_s", "sequence", "t", "left.position[0]"]
     np.testing.assert_array_equal([float(r["left.position[3]"]) for r in j], truth["q"][150:251])
     # every topic when none is named; the mission text is left out of /mission
-    r = CliRunner().invoke(app, ["log", "export", str(path), "--csv", str(tmp_path / "all")])
+    r = CliRunner().invoke(app, ["log", "export", str(path), "--out", str(tmp_path / "all")])
     assert r.exit_code == 0
     assert len(list((tmp_path / "all").glob("*.csv"))) == 10
     m = _rows(tmp_path / "all" / "synth_mission.csv")
@@ -151,10 +151,40 @@ def test_flatten_rules() -> None:
 
 def test_export_bad_options(synth: tuple[Path, dict], tmp_path: Path) -> None:
     path, _ = synth
-    r = CliRunner().invoke(app, ["log", "export", str(path), "--csv", str(tmp_path), "--topics", "/nope"])
+    r = CliRunner().invoke(app, ["log", "export", str(path), "--out", str(tmp_path), "--topics", "/nope"])
     assert r.exit_code == 2 and "unknown topic(s) /nope; topics in this log: /events" in r.output
-    r = CliRunner().invoke(app, ["log", "export", str(path), "--csv", str(tmp_path), "--start", "3", "--end", "2"])
+    r = CliRunner().invoke(app, ["log", "export", str(path), "--out", str(tmp_path), "--start", "3", "--end", "2"])
     assert r.exit_code == 2 and "--end (2.0) must not be before --start (3.0)" in r.output
+
+
+def test_export_out_is_required_and_csv_is_a_deprecated_alias(synth: tuple[Path, dict], tmp_path: Path) -> None:
+    path, _ = synth
+    from companion.flightlog.cli import CSV_DEPRECATED
+
+    r = CliRunner().invoke(app, ["log", "export", str(path), "-o", str(tmp_path / "short"), "--topics", "/tasks"])
+    assert r.exit_code == 0, r.output
+    assert [p.name for p in (tmp_path / "short").iterdir()] == ["synth_tasks.csv"]
+    assert "deprecated" not in r.stderr
+    # the old --csv still works, with a one-line notice on stderr (not on stdout)
+    r = CliRunner().invoke(app, ["log", "export", str(path), "--csv", str(tmp_path / "old"), "--topics", "/tasks"])
+    assert r.exit_code == 0, r.output
+    assert r.stderr.splitlines() == [CSV_DEPRECATED]
+    assert CSV_DEPRECATED == "warning: `companion log export --csv DIR` is deprecated, use --out DIR"
+    assert "deprecated" not in r.stdout and r.stdout.startswith("wrote ")
+    assert (tmp_path / "old" / "synth_tasks.csv").read_bytes() == (tmp_path / "short" / "synth_tasks.csv").read_bytes()
+    # both naming the same directory is fine; two different ones is a usage error
+    r = CliRunner().invoke(app, ["log", "export", str(path), "--csv", str(tmp_path / "old"), "--out", str(tmp_path / "old"),
+                                 "--topics", "/tasks"])
+    assert r.exit_code == 0, r.output
+    r = CliRunner().invoke(app, ["log", "export", str(path), "--csv", str(tmp_path / "a"), "--out", str(tmp_path / "b")])
+    assert r.exit_code == 2 and "give --out only" in r.stderr
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+    # neither: exit 2 naming --out, as typer does for a missing required option
+    r = CliRunner().invoke(app, ["log", "export", str(path)])
+    assert r.exit_code == 2 and "Missing option '--out'" in r.stderr
+    # --out is in the help, --csv is not
+    r = CliRunner().invoke(app, ["log", "export", "--help"])
+    assert r.exit_code == 0 and "--out" in r.output and "--csv" not in r.output
 
 
 def test_damaged_logs_through_the_cli_subprocess(synth: tuple[Path, dict], tmp_path: Path) -> None:
@@ -170,7 +200,7 @@ def test_damaged_logs_through_the_cli_subprocess(synth: tuple[Path, dict], tmp_p
     n = int(next(line.split()[1] for line in r.stdout.splitlines() if line.startswith("/tasks ")))
     assert 0 < n < STEPS
     runner = CliRunner()
-    r = runner.invoke(app, ["log", "export", str(cut), "--csv", str(tmp_path / "c"), "--topics", "/tasks"])
+    r = runner.invoke(app, ["log", "export", str(cut), "--out", str(tmp_path / "c"), "--topics", "/tasks"])
     assert r.exit_code == 0 and r.exception is None and "cut short" in r.output
     rows = _rows(tmp_path / "c" / "cut_tasks.csv")
     assert len(rows) == n and [int(x["step"]) for x in rows] == list(range(n))
@@ -199,7 +229,7 @@ def test_messages_of_the_wrong_shape_give_no_traceback(tmp_path: Path) -> None:
                                                                           "value": "oops", "active": "?"}]})
     w.write("/tasks", 0.01, {"t": 0.01, "step": 1, "phase": "x", "tasks": [{"name": "a", "value": [1.0, True]}]})
     w.close()
-    for cmd in (["info"], ["plot", "--out", str(tmp_path / "p")], ["export", "--csv", str(tmp_path / "c")]):
+    for cmd in (["info"], ["plot", "--out", str(tmp_path / "p")], ["export", "--out", str(tmp_path / "c")]):
         r = CliRunner().invoke(app, ["log", cmd[0], str(path), *cmd[1:]])
         # either it copes (NaN for the odd values) or it says why; never an exception
         assert r.exception is None or isinstance(r.exception, SystemExit), r.exception
