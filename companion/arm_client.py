@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -28,13 +29,11 @@ import zenoh
 
 from arms.bus import (
     ARM_SIDES,
-    ARMS_EMULATOR_PEER,
     DEFAULT_NAMESPACE,
     Clock,
     Keys,
     PayloadError,
     encode_json,
-    publish_clock_ack,
 )
 from arms.protocol import (
     N_JOINTS,
@@ -112,7 +111,7 @@ class ArmClient:
         divergence_threshold_rad: float = 0.15,
         divergence_time_s: float = 0.2,
         progress_rad: float = 0.02,
-        lockstep_ack: bool = False,
+        pumped: bool = False,
     ) -> None:
         for name, value in (
             ("stale_timeout_s", stale_timeout_s),
@@ -138,10 +137,12 @@ class ArmClient:
         self._publishers = {
             side: session.declare_publisher(self.keys.arm_command(side), express=True) for side in ARM_SIDES
         }
-        # lockstep (vehicle-sim --lockstep): acknowledge the stamp of each state taken, so the
-        # simulation never runs more than its lead ahead of what this client has processed
-        self._ack_pub = (session.declare_publisher(self.keys.clock_ack("companion-arms"), express=True)
-                         if lockstep_ack else None)
+        #: pumped: states wait in a queue until the control loop's :meth:`pump` takes them on its
+        #: own thread, at its tick (what the loop sees then never depends on thread timing)
+        self.pumped = bool(pumped)
+        self._queue: deque[tuple[str, ArmState | PayloadError]] = deque()
+        self._arrived = threading.Condition(self._lock)
+        self.pump_waits_expired = 0
         # one subscriber for both arms' states ({ns}/arms/*/state): zenoh-python runs each
         # subscriber's callbacks on a thread of its own, and the emulator publishes both arms back
         # to back, so one thread wakes per pair instead of two (fewer GIL hand-overs per step)
@@ -213,15 +214,66 @@ class ArmClient:
             try:
                 state = decode_state(sample.payload.to_bytes(), key)
             except PayloadError as exc:
+                if self.pumped:
+                    with self._arrived:
+                        self._queue.append((side, exc))
+                        self._arrived.notify_all()
+                    return
                 with self._lock:
                     s = self._sides[side]
                     s.malformed += 1
                     s.last_error = str(exc)
                 return
+            if self.pumped:
+                with self._arrived:
+                    self._queue.append((side, state))
+                    self._arrived.notify_all()
+                return
             with self._lock:
                 self._on_state_locked(self._sides[side], state)
 
         return on_state
+
+    def pump(self, until: dict[str, int] | None = None, *, timeout_s: float = 1.0) -> int:
+        """Pumped mode: take the queued states, in arrival order, on the caller's thread. With
+        ``until`` (side -> the arm emulator's last state ``seq`` of the previous lockstep tick)
+        take states only up to those seqs (later ones wait for the next tick: the emulator runs
+        its tick in parallel with the loop) and wait until they have come (bounded by
+        ``timeout_s`` of wall time against a peer that died: ``pump_waits_expired``)."""
+        n = 0
+        deadline = None
+        with self._arrived:
+            while True:
+                kept: deque[tuple[str, ArmState | PayloadError]] = deque()
+                while self._queue:
+                    side, item = self._queue.popleft()
+                    s = self._sides[side]
+                    if isinstance(item, PayloadError):
+                        s.malformed += 1
+                        s.last_error = str(item)
+                        continue
+                    if until is not None and side in until and item.seq > until[side]:
+                        kept.append((side, item))
+                        continue
+                    self._on_state_locked(s, item)
+                    n += 1
+                self._queue = kept
+                if until is None or all(
+                        self._sides[side].state is not None and self._sides[side].state.seq >= seq
+                        for side, seq in until.items() if side in self._sides):
+                    return n
+                if deadline is None:
+                    deadline = time.monotonic() + timeout_s
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    self.pump_waits_expired += 1
+                    return n
+                self._arrived.wait(remaining)
+
+    def last_command_seq(self) -> dict[str, int]:
+        """Side -> ``seq`` of the last command sent (sides never commanded are absent)."""
+        with self._lock:
+            return {side: s.seq - 1 for side, s in self._sides.items() if s.seq > 0}
 
     def _on_state_locked(self, s: _Side, state: ArmState) -> None:
         now = self.clock.now()
@@ -232,9 +284,6 @@ class ArmClient:
             return
         s.state = state
         s.rx_time_s = now
-        if self._ack_pub is not None and self.clock.lockstep:
-            # "of": it can be no further than the emulator's newest state (the emulator's acks)
-            publish_clock_ack(self._ack_pub, state.stamp_s, of=ARMS_EMULATOR_PEER)
         if s.command is None:
             s.max_error_rad = 0.0
             return

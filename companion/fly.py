@@ -73,10 +73,19 @@ def signing_from_cli(key_file: Path | None, prog: str) -> tuple[Any, Any]:
     return SigningConfig(secret_key=loaded.key), loaded
 
 
-def _check_speed(speed: float) -> None:
+def _check_speed(text: str) -> float | None:
+    """``--speed``: ``max`` (as fast as the processes allow: None) or a real-time factor K in
+    (0, 100] (in lockstep an upper bound)."""
+    if text.strip().lower() == "max":
+        return None
+    try:
+        speed = float(text)
+    except ValueError:
+        speed = math.nan
     if not (math.isfinite(speed) and 0 < speed <= 100):
-        typer.echo(f"--speed {speed}: must be a real-time factor in (0, 100]", err=True)
+        typer.echo(f"--speed {text}: must be 'max' or a real-time factor in (0, 100]", err=True)
         raise typer.Exit(2)
+    return speed
 
 
 class _LiveStatus:
@@ -163,7 +172,7 @@ def fly_aerial(
 
 def sim(
     mission_file: Annotated[Path, typer.Argument(help="mission YAML file", metavar="MISSION.yaml")],
-    speed: Annotated[float, typer.Option(help="real-time factor of the simulation (0 < K <= 100)")] = 1.0,
+    speed: Annotated[str, typer.Option(help="real-time factor of the simulation: 'max' (as fast as the processes allow) or K, 0 < K <= 100 (in lockstep an upper bound)")] = "1",
     log: Annotated[Path | None, typer.Option(help="flight log (MCAP); default flight-logs/<mission>-<time>.mcap")] = None,
     seed: Annotated[int, typer.Option(help="seed of the simulator's noise")] = 0,
     sim_arg: Annotated[
@@ -172,19 +181,19 @@ def sim(
     ] = None,
     arms_arg: Annotated[list[str] | None, typer.Option("--arms-arg", help="extra option passed to arms-emulator (repeatable)")] = None,
     live: Annotated[bool, typer.Option(help="live status line while flying")] = True,
-    lockstep: Annotated[bool, typer.Option(help="vehicle-sim in lockstep: it never runs more than 20 ms of sim time ahead of the companion and the arm emulator, so --speed is an upper bound that a slow machine lowers instead of starving the loop (PX4 SITL's lockstep idea)")] = False,
+    lockstep: Annotated[bool, typer.Option("--lockstep/--no-lockstep", help="deterministic lockstep (the default): the simulator, the arm emulator and the companion take every 10 ms tick in turn, so the same mission and --seed give the same log at any --speed and load; --no-lockstep paces the simulator on the wall clock and lets the companion keep up as it can")] = True,
     signing_key_file: SigningKeyOption = None,
 ) -> None:
     """Fly MISSION on the embedded simulation: vehicle-sim and arms-emulator as separate processes
     on loopback (real UDP and Zenoh); exit 0 when the mission succeeded, 1 when it did not."""
-    _check_speed(speed)
+    speed_k = _check_speed(speed)
     signing, loaded_key = signing_from_cli(signing_key_file, "companion sim")
     mission, text = _load(mission_file)
     log = log or default_log_path(mission.name)
     if mission.platform == "movo":
         from companion.control.runner import run_movo_mission
 
-        result = run_movo_mission(mission, text, str(mission_file), log, speed=None if speed == 1.0 else speed)
+        result = run_movo_mission(mission, text, str(mission_file), log, speed=None if speed_k in (None, 1.0) else speed_k)
         _print_result(result)
         raise typer.Exit(0 if result.success else 1)
 
@@ -200,16 +209,17 @@ def sim(
     logdir = log.parent / f"{log.stem}-processes"
     arms_argv = console_script("arms-emulator") + ["--zenoh-listen", endpoint, "--namespace", ns] + list(arms_arg or [])
     sim_argv = console_script("vehicle-sim") + [
-        "--speed", str(speed), "--seed", str(seed), "--namespace", ns, "--zenoh-connect", endpoint,
+        "--speed", "max" if speed_k is None else f"{speed_k:g}", "--seed", str(seed), "--namespace", ns,
+        "--zenoh-connect", endpoint,
         "--api-local-port", str(api_local), "--api-remote-port", str(api_remote), "--no-gcs-link",
-    ] + (["--lockstep"] if lockstep else []) + list(sim_arg or [])
+    ] + (["--lockstep", "--lockstep-peers", "companion,arms-emulator"] if lockstep else []) + list(sim_arg or [])
     with ProcessGroup() as group:
         group.add(ManagedProcess("arms-emulator", arms_argv, logdir / "arms-emulator.log"))
         from companion.link.signing_key import ENV_VAR
 
         sim_env = None if loaded_key is None else {ENV_VAR: loaded_key.key.hex()}
         group.add(ManagedProcess("vehicle-sim", sim_argv, logdir / "vehicle-sim.log"), env=sim_env)
-        console.print(f"[dim]vehicle-sim (x{speed:g}{', lockstep' if lockstep else ''}) and arms-emulator on {endpoint}; "
+        console.print(f"[dim]vehicle-sim (x{speed}{', lockstep' if lockstep else ', free-running'}) and arms-emulator on {endpoint}; "
                       f"MAVLink udpin://127.0.0.1:{api_remote}[/]")
         result = fly_aerial(
             mission, text, mission_file, log,

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
@@ -38,6 +39,7 @@ class MocapClient:
         feed_clock: bool = False,
         on_sample: Callable[[int, float, float], None] | None = None,
         on_processed: Callable[[float], None] | None = None,
+        pumped: bool = False,
     ) -> None:
         self.keys = Keys(validate_namespace(namespace))
         self.estimator = estimator
@@ -55,13 +57,59 @@ class MocapClient:
         #: the estimator (an outlier, out of order): what lockstep acknowledges (the intake has
         #: dealt with everything up to that stamp)
         self._on_processed = on_processed
-        self._subs: list[Any] = [session.declare_subscriber(self.keys.mocap_pose, self._on_pose)]
+        #: pumped: samples wait in a queue until the control loop's :meth:`pump` fuses them on its
+        #: own thread, at its tick (the order of fusion then never depends on thread timing)
+        self.pumped = bool(pumped)
+        self._queue: deque[tuple[bytes, float]] = deque()
+        self._arrived = threading.Condition(self._lock)
+        self.pump_waits_expired = 0
+        self._subs: list[Any] = [session.declare_subscriber(
+            self.keys.mocap_pose, self._on_pose_queued if self.pumped else self._on_pose)]
         if feed_clock:
             self._subs.append(session.declare_subscriber(self.keys.clock, self._on_clock))
 
+    def _on_pose_queued(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        with self._arrived:
+            self._queue.append((payload, time.monotonic()))
+            self._arrived.notify_all()
+
+    def wait_for_sample(self, timeout_s: float) -> bool:
+        """Pumped mode: block up to ``timeout_s`` of wall time until a sample is queued."""
+        with self._arrived:
+            if not self._queue:
+                self._arrived.wait(timeout_s)
+            return bool(self._queue)
+
+    def pump(self, until_seq: int | None = None, *, timeout_s: float = 1.0) -> int:
+        """Pumped mode: fuse every queued sample, in arrival order, on the caller's thread; with
+        ``until_seq`` (the simulator's newest mocap ``seq`` of a lockstep tick) wait until that
+        sample has come (Zenoh delivers it: the wait is bounded by ``timeout_s`` of wall time
+        only against a peer that died, counted in ``pump_waits_expired``). Returns the count."""
+        n = 0
+        deadline = None
+        while True:
+            with self._arrived:
+                if not self._queue:
+                    if until_seq is None or (self.last_seq is not None and self.last_seq >= until_seq):
+                        return n
+                    if deadline is None:
+                        deadline = time.monotonic() + timeout_s
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0:
+                        self.pump_waits_expired += 1
+                        return n
+                    self._arrived.wait(remaining)
+                    continue
+                payload, arrival = self._queue.popleft()
+            self._process(payload, arrival)
+            n += 1
+
     def _on_pose(self, sample: zenoh.Sample) -> None:
+        self._process(sample.payload.to_bytes())
+
+    def _process(self, payload: bytes, arrival: float | None = None) -> None:
         try:
-            payload = sample.payload.to_bytes()
             received_s = self.clock.now()
             try:
                 parsed = parse_mocap_payload(payload, self.keys.mocap_pose)
@@ -72,12 +120,12 @@ class MocapClient:
                     self.last_error = str(exc)
                 self.estimator.add_mocap_payload(payload, key=self.keys.mocap_pose, received_s=received_s)
                 return
-            arrival = time.monotonic()
+            arrival = time.monotonic() if arrival is None else arrival
             ok = self.estimator.add_mocap(parsed, received_s=received_s)
             with self._lock:
                 self.received += 1
                 self.accepted += int(ok)
-                self.last_seq = parsed.seq
+                self.last_seq = parsed.seq if self.last_seq is None else max(self.last_seq, parsed.seq)
             if ok and self._on_sample is not None:
                 self._on_sample(parsed.seq, arrival, parsed.stamp)
             if self._on_processed is not None:

@@ -55,37 +55,48 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from arms.bus import ACK_OF_MOCAP, Clock, Keys, PayloadError, open_session, publish_clock_ack
+from arms.bus import Clock, Keys, open_session
+from arms.lockstep import ARMS_EMULATOR_PEER
 from arms.protocol import HOME_POSITION_RAD
 from companion import frames
 from companion.arm_client import ArmClient
+from companion.control.flight import (
+    OFFBOARD_PAUSE_S,
+    Action,
+    FlightPolicy,
+    Resume,
+    left_offboard_by_our_pause,
+)
 from companion.control.ik import MissionIk
 from companion.control.records import SAFETY_TOLERANCE, safety_margins
 from companion.control.runner import RunResult, StepRecorder
-from companion.control.supervisor import Failsafe, Health, Supervisor, SupervisorAction
-from companion.estimation import EstimatorConfig, StateEstimate, StateEstimator, attach_to_link
+from companion.control.supervisor import Failsafe, Health
+from companion.control.ticks import LockstepTicks, TickClock
+from companion.estimation import EstimatorConfig, StateEstimate, StateEstimator
 from companion.flightlog import FlightLogWriter
 from companion.link import CommandError, LinkError, LinkEvent, VehicleLink
 from companion.link._mav import mavlink
+from companion.link.connection import LinkState
+from companion.link.requests import (
+    ModeRequest,
+    Request,
+    RequestQueue,
+    SequenceRequest,
+    arm_request,
+    land_request,
+    message_interval_request,
+    takeoff_request,
+)
+from companion.link.vehicle import CONTROL_STREAMS_HZ
 from companion.missions import schema as S
 from companion.mocap_client import MocapClient
 
 __all__ = ["AerialOptions", "AerialRunner", "MissionAborted", "VehicleTakenOver", "MAX_REFERENCE_LEAD_M",
-           "left_offboard_by_our_pause"]
+           "OFFBOARD_PAUSE_S", "left_offboard_by_our_pause"]
 
-#: A pause in the setpoint stream this long [s of sim time] explains PX4's offboard-loss hold
-#: (COM_OF_LOSS_T, 1 s by default): the companion takes OFFBOARD back instead of standing down.
-OFFBOARD_PAUSE_S = 0.5
 #: How far the integrated vehicle position reference may lead the measured position [m].
 MAX_REFERENCE_LEAD_M = 0.25
 SIDES = ("left", "right")
-
-
-def left_offboard_by_our_pause(mode: str, stream_pause_s: float) -> bool:
-    """Whether the vehicle leaving OFFBOARD for ``mode`` is PX4's offboard-loss hold caused by a
-    pause of our own setpoint stream (``stream_pause_s``, the longest in the last 3 s, in sim s):
-    then it is the companion's failsafe; any other mode change is someone else's (a takeover)."""
-    return mode == "AUTO.LOITER" and stream_pause_s >= OFFBOARD_PAUSE_S
 
 
 class MissionAborted(RuntimeError):
@@ -170,23 +181,20 @@ class AerialRunner:
 
     def _open(self) -> None:
         o = self.opts
-        self.clock = Clock()
+        self.bus_clock = Clock()
+        self.clock = TickClock(self.bus_clock)
         self.session = open_session(listen=o.zenoh_listen, connect=o.zenoh_connect, config_file=o.zenoh_config)
         keys = Keys(o.namespace)
-
-        def on_clock(sample: Any) -> None:
-            try:
-                self.clock.on_clock_sample(sample.payload.to_bytes(), keys.clock)
-            except PayloadError:
-                pass
-
-        self._clock_sub = self.session.declare_subscriber(keys.clock, on_clock)
-        self._ack_pub = self.session.declare_publisher(keys.clock_ack("companion"), express=True)
+        # the clock (and, against vehicle-sim --lockstep, the ticks) of {ns}/clock
+        self.ticks = LockstepTicks(self.session, keys, self.bus_clock)
         # Against a simulator, wait for its clock so every log time is sim time (a real vehicle
         # publishes none: the wall clock is used after this short wait).
         deadline = time.monotonic() + 3.0
-        while not self.clock.is_sim and time.monotonic() < deadline:
+        while not self.bus_clock.is_sim and time.monotonic() < deadline:
             time.sleep(0.01)
+        self.lockstep = self.bus_clock.lockstep
+        if not self.lockstep:  # in lockstep the first tick sets it (sim time 0 when the stack is ready)
+            self.clock.set(self.bus_clock.now())
         self.log = FlightLogWriter(self.log_path)
         self.log.write_mission(self.mission, self.mission_text, file=self.mission_path, t=0.0)
         est_cfg = EstimatorConfig(mocap_timeout_s=o.mocap_timeout_s)
@@ -194,41 +202,43 @@ class AerialRunner:
             est_cfg, clock=self.clock,
             on_event=lambda kind, msg, level: self._event(f"{kind}: {msg}", level.upper(), "companion.estimation"),
         )
-        self._mocap_event = threading.Event()
         self._mocap_last: tuple[int, float] = (-1, 0.0)
-
-        mocap_ack = self.session.declare_publisher(keys.clock_ack("companion-mocap"), express=True)
 
         def on_mocap(seq: int, arrival_s: float, stamp_s: float) -> None:
             self._mocap_last = (seq, arrival_s)
-            self._mocap_event.set()
 
-        def on_mocap_processed(stamp_s: float) -> None:
-            if self.clock.lockstep:  # the sample dealt with: the simulation may go on past it
-                publish_clock_ack(mocap_ack, stamp_s, of=ACK_OF_MOCAP)
-
+        # Every input is *pumped*: queued by its own thread, taken by the loop at its tick, in a
+        # fixed order (MAVLink, then mocap, then arm states), so what the loop sees never depends
+        # on thread timing.
         self.mocap = MocapClient(self.session, self.estimator, self.clock, namespace=o.namespace,
-                                 on_sample=on_mocap, on_processed=on_mocap_processed)
-        self.arms = ArmClient(self.session, o.namespace, clock=self.clock, lockstep_ack=True)
+                                 on_sample=on_mocap, pumped=True)
+        self.arms = ArmClient(self.session, o.namespace, clock=self.clock, pumped=True)
         self.link = VehicleLink(
             o.mavlink_url,
             link_timeout_s=o.link_timeout_s,
             setpoint_rate_hz=self.mission.rates.setpoint_hz,
             signing=o.signing,
             on_event=self._on_link_event,
-            sim_clock=self.clock,
+            time_source=self.clock.now,
         )
         self.link.start()
-        attach_to_link(self.estimator, self.link.connection, self.clock)
-        self.link.connection.subscribe("HEARTBEAT", self._on_heartbeat)
-        self.link.connection.subscribe("HIL_STATE_QUATERNION", self._on_truth)
+        self.requests = RequestQueue(self.link.connection, self.clock.now)
+        conn = self.link.connection
+        conn.subscribe("ATTITUDE", self._on_attitude)
+        conn.subscribe("HIGHRES_IMU", self._on_imu)
+        conn.subscribe("HEARTBEAT", self._on_heartbeat)
+        conn.subscribe("HIL_STATE_QUATERNION", self._on_truth)
         self.link.telemetry.add_statustext_listener(
             lambda st: self._event(f"autopilot: {st.text}", "WARNING" if st.severity <= 4 else "INFO", "px4")
         )
         self._truth_t = -1.0
+        self._truth_new = False
+        self._tick_t: float | None = None
+        if self.lockstep:
+            self.ticks.announce()  # the simulator waits for this loop from now on
 
     def _close(self) -> None:
-        for closer in ("link", "mocap", "arms"):
+        for closer in ("ticks", "link", "mocap", "arms"):
             obj = getattr(self, closer, None)
             if obj is not None:
                 try:
@@ -255,10 +265,27 @@ class AerialRunner:
         self.log.heartbeat(self._now(), custom_mode=hb.custom_mode, base_mode=hb.base_mode, mode=hb.mode,
                            armed=hb.armed, system_status=hb.system_status)
 
+    def _on_attitude(self, msg: Any, _t: float) -> None:
+        # stamped with the message's own time against a lockstep simulator (its time_boot_ms is
+        # sim time), else on arrival (the autopilot's boot time is not the companion's clock)
+        t = msg.time_boot_ms / 1000.0 if self.lockstep else self._now()
+        self.estimator.add_attitude(msg.roll, msg.pitch, msg.yaw, msg.rollspeed, msg.pitchspeed,
+                                    msg.yawspeed, t_s=t)
+
+    def _on_imu(self, msg: Any, _t: float) -> None:
+        t = msg.time_usec / 1e6 if self.lockstep else self._now()
+        self.estimator.add_imu((msg.xacc, msg.yacc, msg.zacc), t_s=t)
+
     def _on_truth(self, _msg: Any, _t: float) -> None:
+        self._truth_new = True
+
+    def _log_truth(self) -> None:
+        if not self._truth_new:
+            return
         now = self._now()
         if now - self._truth_t < 0.02:  # 50 Hz is plenty for the log
             return
+        self._truth_new = False
         gt = self.link.telemetry.ground_truth
         if gt is None or gt.position_ned is None:
             return
@@ -331,51 +358,133 @@ class AerialRunner:
             self.link.vision.send_pose(t, est.position_ned, est.quaternion_wxyz, est.velocity_ned, est.body_rates_frd_rad_s)
 
     # ------------------------------------------------------------------ loop helpers
-    def _ack_clock(self) -> None:
-        """Lockstep (``vehicle-sim --lockstep``): tell the simulator how far this loop has got, so
-        it does not run more than its lead ahead of it (arms.bus.Clock.lockstep)."""
-        if self.clock.lockstep:
-            publish_clock_ack(self._ack_pub, self._now())
+    def _pump(self, tick: Any = None) -> None:
+        """Take what has arrived, in a fixed order: MAVLink, mocap, arm states; then the link's
+        own duties (heartbeat, link-loss check) and the requests in flight. In lockstep, first
+        wait for everything the tick announces (``arms.lockstep``)."""
+        if tick is not None:
+            self.link.connection.pump(tick.mavlink_seq.get("api"))
+            self.mocap.pump(tick.mocap_seq)
+            em = tick.acks.get(ARMS_EMULATOR_PEER)
+            self.arms.pump(em.arm_state_seq if em is not None and em.arm_state_seq else None)
+        else:
+            self.link.connection.pump()
+            self.mocap.pump()
+            self.arms.pump()
+        self.link.connection.service()
+        self.requests.poll()
+        self._log_truth()
+
+    def _end_tick(self) -> None:
+        """The tick's last act: keep PX4's offboard watchdog fed (the stream rate, in the loop's
+        time), then, in lockstep, tell the simulator this tick is done and what it sent."""
+        off = self.link.offboard
+        if off.setpoint is not None:
+            off.keep_alive()
+        if self.lockstep and self._tick_t is not None:
+            conn = self.link.connection
+            seq = conn.last_sent_seq
+            self.ticks.ack(self._tick_t,
+                           mavlink=None if seq is None else (conn.system_id, conn.component_id, seq),
+                           arm_command_seq=self.arms.last_command_seq())
+
+    def _first_tick(self) -> float:
+        """The loop's first tick (lockstep: the first clock sample; else now)."""
+        if self.lockstep:
+            return self._lockstep_tick(-math.inf)
+        t = self.bus_clock.now()
+        self.clock.set(t)
+        self._pump()
+        return t + self.dt
+
+    def _lockstep_tick(self, next_t: float) -> float:
+        """Take lockstep ticks up to ``next_t`` (one per control period at the simulator's clock
+        period); a simulator that stopped publishing gives ticks at its speed in wall time."""
+        while True:
+            tick = self.ticks.next_tick(self._tick_t)
+            if tick is None:  # no clock sample for a while: the simulator stopped
+                self.clock.stalled = True
+                t = self.clock.now() + self.dt
+                time.sleep(self.dt / max(self.bus_clock.speed, 1e-6))
+                self.clock.set(t)
+                self._tick_t = None
+                self._pump()
+                return t + self.dt
+            self.clock.stalled = False
+            self._tick_t = tick.sim_time_s
+            self.clock.set(tick.sim_time_s)
+            self._pump(tick)
+            if tick.sim_time_s >= next_t - 1e-9 or next_t == -math.inf:
+                return tick.sim_time_s + self.dt
+            self._end_tick()  # a tick between two control steps (control period > clock period)
 
     def _tick(self, next_t: float) -> float:
-        """Sleep until the next control tick on the (sim) clock; count deadline misses."""
-        self._ack_clock()
-        now = self._now()
+        """End this tick and take the next control tick; count deadline misses (timer ticks)."""
+        self._end_tick()
+        if self.lockstep:
+            return self._lockstep_tick(next_t)
+        now = self.bus_clock.now()
         if now > next_t + self.dt:
             self.deadline_misses += 1
-            return now + self.dt
-        self.clock.sleep_until(next_t)
-        return next_t + self.dt
+            t, nxt = now, now + self.dt
+        else:
+            t, nxt = self.clock.wait_bus(next_t), next_t + self.dt
+        self.clock.set(t)
+        self._pump()
+        return nxt
 
     def _tick_mocap(self, next_t: float) -> float:
-        """Like :meth:`_tick`, but run as soon as a fresh mocap sample arrives within half a period
-        of the tick, so the setpoint leaves right after the sample it is built from (the loop
-        locks onto the mocap rate when it equals the control rate; otherwise it keeps its timer)."""
-        self._ack_clock()
-        now = self._now()
+        """Like :meth:`_tick`, but (timer ticks) run as soon as a fresh mocap sample arrives within
+        half a period of the tick, so the setpoint leaves right after the sample it is built from.
+        In lockstep every tick is taken at its time: the same as :meth:`_tick`."""
+        if self.lockstep:
+            return self._tick(next_t)
+        self._end_tick()
+        now = self.bus_clock.now()
         if now > next_t + self.dt:
             self.deadline_misses += 1
+            self.clock.set(now)
+            self._pump()
             return now + self.dt
-        self.clock.sleep_until(next_t - 0.5 * self.dt)
+        self.clock.wait_bus(next_t - 0.5 * self.dt)
         latest = next_t + 0.5 * self.dt
-        speed = self.clock.speed
-        while not self._mocap_event.is_set():
-            remaining = latest - self._now()
+        speed = max(self.bus_clock.speed, 1e-6)
+        triggered = False
+        while True:
+            remaining = latest - self.bus_clock.now()
             if remaining <= 0:
                 break
-            # woken by the mocap callback's set(); the timeout only bounds the wait (wall time)
-            self._mocap_event.wait(min(remaining / speed, 0.005))
-        triggered = self._mocap_event.is_set()
-        self._mocap_event.clear()
+            # woken by the mocap callback; the timeout only bounds the wait (wall time)
+            if self.mocap.wait_for_sample(min(remaining / speed, 0.005)):
+                triggered = True
+                break
+        t = self.bus_clock.now() if triggered else self.clock.wait_bus(next_t)
+        self.clock.set(t)
+        self._pump()
         if triggered:
-            return max(self._now(), next_t - 0.5 * self.dt) + self.dt
-        self.clock.sleep_until(next_t)
+            return max(t, next_t - 0.5 * self.dt) + self.dt
         return next_t + self.dt
+
+    def _run_request(self, request: Request, each: Callable[[], None] | None = None) -> Request:
+        """Start a command and tick (calling ``each`` at the control rate) until it is answered;
+        raises its :class:`CommandError` when refused or unanswered."""
+        self.requests.start(request)
+        nxt = self._now()
+        while not request.done:
+            self._check_stop()
+            if each is not None:
+                each()
+            nxt = self._tick(nxt)
+        if request.error is not None:
+            raise request.error
+        return request
 
     def _wait(self, what: str, predicate: Callable[[], bool], timeout_s: float, each: Callable[[], None] | None = None) -> None:
         """Wait (sim time) for ``predicate``, calling ``each`` at the control rate."""
         t_end = self._now() + timeout_s
-        wall_end = time.monotonic() + timeout_s * 4 + 30
+        # a wall-clock backstop only off lockstep (in lockstep a stopped simulator gives ticks at
+        # its speed: the sim-time limit holds; a wall limit would make the outcome load-dependent)
+        wall_end = math.inf if self.lockstep else time.monotonic() + timeout_s * 4 + 30
         nxt = self._now()
         while not predicate():
             self._check_stop()
@@ -391,12 +500,10 @@ class AerialRunner:
         self._status()
 
     # ------------------------------------------------------------------ failsafe
-    def _failsafe_step(self, est: StateEstimate, margin: float, estimate_ok: bool = True) -> SupervisorAction:
-        action, new = self.supervisor.update(self._now(), self._health(est, margin, estimate_ok))
+    def _log_new_failsafes(self, new: Sequence[Failsafe], est: StateEstimate, margin: float) -> None:
         for f in new:
             self.failsafes.append(f.value)
             self.log.failsafe(self._now(), f.value, f"phase {self.phase}; {self._fault_detail(f, est, margin)}")
-        return action
 
     def _fault_detail(self, fault: Failsafe, est: StateEstimate, margin: float) -> str:
         """What the supervisor saw, in numbers, for the log (a flight-test engineer's first question)."""
@@ -428,53 +535,47 @@ class AerialRunner:
             pass
 
     def _hold_vehicle(self) -> None:
-        """Ask for AUTO.LOITER without blocking the loop: the request (ACK, then the heartbeat's
-        confirmation, up to 2 s) runs on its own thread while the loop keeps freezing the arms
-        at the control rate; a refused request is retried a second later."""
-        if self._vehicle_holding or not self.link.link_ok:
-            return
-        pending = self._hold_thread
-        if (pending is not None and pending.is_alive()) or time.monotonic() < self._hold_retry_at:
-            return
-        self._in_offboard = False  # our own mode change, not a takeover
-
-        def request() -> None:
-            try:
-                self.link.commands.set_mode("AUTO.LOITER", confirm_timeout_s=2.0)
+        """Ask for AUTO.LOITER without blocking the loop: a request answered over the next ticks
+        (ACK, then the heartbeat's confirmation, up to 2 s) while the loop keeps freezing the
+        arms at the control rate; a refused request is asked again a second later."""
+        req = self._hold_request
+        if req is not None and req.done:
+            self._hold_request = None
+            if req.error is None:
                 self._vehicle_holding = True
+                self.policy.vehicle_holding()
                 self._event("failsafe: vehicle holding (AUTO.LOITER)", "WARNING", "companion.failsafe")
-            except (CommandError, LinkError) as exc:
-                self._hold_retry_at = time.monotonic() + 1.0
-                self._event(f"failsafe: hold refused: {exc}", "ERROR", "companion.failsafe")
+            else:
+                self._hold_retry_at = self._now() + 1.0
+                self._event(f"failsafe: hold refused: {req.error}", "ERROR", "companion.failsafe")
+        if self._vehicle_holding or not self.link.link_ok or self._hold_request is not None:
+            return
+        if self._now() < self._hold_retry_at:
+            return
+        self.policy.left_offboard()  # our own mode change, not a takeover
+        self._hold_request = self.requests.start(ModeRequest("AUTO.LOITER", confirm_timeout_s=2.0))
 
-        self._hold_thread = threading.Thread(target=request, name="failsafe-hold", daemon=True)
-        self._hold_thread.start()
+    def _cancel_hold_request(self) -> None:
+        if self._hold_request is not None:
+            self.requests.cancel(self._hold_request)
+            self._hold_request = None
 
     def _enter_offboard_here(self, est: StateEstimate) -> None:
-        """OFFBOARD at the estimated pose: the position reference restarts there, the stream gets
-        that setpoint (zero velocity, the measured yaw) before the mode is requested (PX4 wants
-        setpoints first), and the companion counts itself in control from then on."""
+        """OFFBOARD at the estimated pose, the way PX4 wants it: the position reference restarts
+        there, the stream sends that setpoint (zero velocity, the measured yaw) for a few ticks
+        first, then the mode is requested and confirmed by ACK and heartbeat, while the loop keeps
+        commanding the arms where they were; the companion flies the vehicle from then on."""
         pos = list(est.position_ned)
         self._p_ref_nwu = frames.ned_to_nwu(pos)
         self._send_vehicle(pos, [0.0, 0.0, 0.0], est.yaw_rad)
-        # The request (stream first, then DO_SET_MODE confirmed by a 1 Hz heartbeat: up to ~1 s)
-        # runs on its own thread, so that the loop keeps commanding the arms where they were at
-        # the control rate meanwhile (it left a 1.1 s gap in /setpoint/joints at every take-off).
-        outcome: dict[str, BaseException] = {}
-
-        def request() -> None:
-            try:
-                self.link.start_offboard()
-            except BaseException as exc:  # noqa: BLE001 - handed to the loop thread below
-                outcome["error"] = exc
-
-        worker = threading.Thread(target=request, name="offboard-request", daemon=True)
-        worker.start()
-        # bounded by start_offboard's own wall-clock timeouts (stream 2 s, ACKs, confirmation 3 s)
-        self._wait("OFFBOARD", lambda: not worker.is_alive(), 3600.0, self._hold_commanded_arms)
-        if "error" in outcome:
-            raise outcome["error"]
-        self._in_offboard = True
+        nxt = self._now()
+        for _ in range(5):  # stream first (at least 5 setpoints, the last one fresh)
+            self._check_stop()
+            self._hold_commanded_arms()
+            self._send_vehicle(pos, [0.0, 0.0, 0.0], est.yaw_rad)
+            nxt = self._tick(nxt)
+        self._run_request(ModeRequest("OFFBOARD", confirm_timeout_s=3.0), self._hold_commanded_arms)
+        self.policy.entered_offboard()
 
     def _hold_commanded_arms(self) -> None:
         """Command the arms where they were last commanded (re-sent at the control rate): the
@@ -482,85 +583,55 @@ class AerialRunner:
         if self._joints_sent is not None:
             self._send_joints(*self._joints_sent)
 
-    def _wait_hold_request(self) -> None:
-        """Let a pending AUTO.LOITER request finish before another mode is asked for."""
-        pending = self._hold_thread
-        if pending is not None:
-            pending.join(timeout=5.0)
-        self._hold_thread = None
-
-    def _resume(self, est: StateEstimate) -> None:
+    def _resume(self, est: StateEstimate, how: Resume) -> None:
         """The fault cleared in time: give the vehicle back to the phase (re-issue the take-off,
         or OFFBOARD again from the current pose: PX4 never re-enters it by itself)."""
         self._hold_joints = None
-        self._wait_hold_request()
-        hb = self.link.telemetry.heartbeat
-        mode = hb.mode if hb is not None else None
-        if self.phase != "takeoff" and mode not in (None, "OFFBOARD", "AUTO.LOITER"):
-            # a pilot (POSCTL...) or the autopilot's own failsafe action (AUTO.LAND, RTL) has it
-            self._stand_down(mode)
-        if self._vehicle_holding or (self.phase != "takeoff" and mode == "AUTO.LOITER"):
-            # our hold, or PX4's own offboard-loss hold while the link was down: take it back
-            if self.phase == "takeoff":
-                self.link.commands.takeoff(altitude_m=self._takeoff_alt_m)
-            else:
-                self._enter_offboard_here(est)
-            self._vehicle_holding = False
+        self._cancel_hold_request()
+        if how is Resume.TAKEOFF_AGAIN:
+            self._run_request(takeoff_request(self._takeoff_alt_m), self._hold_home_arms)
+        elif how is Resume.OFFBOARD_AGAIN:
+            self._enter_offboard_here(est)
+        self._vehicle_holding = False
         self._event("failsafe cleared: mission resumes", "WARNING", "companion.failsafe")
 
     def _land_now(self, reason: str) -> None:
         """Land (AUTO.LAND) and wait for PX4's auto-disarm; the request is repeated while the
         vehicle is not landing (the link may be down: it is sent again once it returns)."""
         self._set_phase("failsafe_land", reason)
-        self._in_offboard = False
-        self._wait_hold_request()
+        self.policy.left_offboard()
+        self._cancel_hold_request()
         tm = self.link.telemetry
         t_end = self._now() + self.opts.phase_timeout_s
-        wall_end = time.monotonic() + self.opts.phase_timeout_s * 4 + 30
+        wall_end = math.inf if self.lockstep else time.monotonic() + self.opts.phase_timeout_s * 4 + 30
         nxt = self._now()
         next_request = self._now()
+        pending: Request | None = None
         while self._now() < t_end and time.monotonic() < wall_end:
             hb = tm.heartbeat
             if hb is not None and not hb.armed:
                 break
-            if self._now() >= next_request and (hb is None or hb.mode != "AUTO.LAND") and self.link.link_ok:
-                try:
-                    self.link.commands.land()
+            if pending is not None and pending.done:
+                if pending.error is None:
                     self._event("failsafe: landing (AUTO.LAND)", "WARNING", "companion.failsafe")
-                except CommandError as exc:
-                    self._event(f"failsafe: land refused: {exc}", "ERROR", "companion.failsafe")
+                else:
+                    self._event(f"failsafe: land refused: {pending.error}", "ERROR", "companion.failsafe")
+                pending = None
+            if (pending is None and self._now() >= next_request and (hb is None or hb.mode != "AUTO.LAND")
+                    and self.link.link_ok):
+                pending = self.requests.start(land_request())
                 next_request = self._now() + 1.0
             if self._hold_joints is not None:
                 self._freeze_arms()
             self._log_state(self._estimate())
             nxt = self._tick(nxt)
 
-    def _check_takeover(self) -> None:
-        """A pilot's mode switch or the autopilot's own failsafe took the vehicle out of OFFBOARD:
-        the companion must not fight it (PX4 never re-enters OFFBOARD by itself, and neither does
-        the companion, as UAL and MAVROS users expect). It freezes the arms, says so and stops."""
-        if not self._in_offboard or self._in_hold:
-            return  # during a failsafe hold, _resume decides (PX4's own hold after a link loss)
-        hb = self.link.telemetry.heartbeat
-        if hb is None or not self.link.link_ok or hb.mode == "OFFBOARD":
-            return
-        speed = self.clock.speed
-        pause_s = self.link.offboard.longest_pause_since(time.monotonic() - 3.0 / speed) * speed
-        if left_offboard_by_our_pause(hb.mode, pause_s):
-            # PX4's own offboard-loss hold, caused by a pause in our setpoint stream (a stalled
-            # process): a failsafe of ours, not a takeover; OFFBOARD is requested again at once
-            self.failsafes.append("offboard_lost")
-            self.log.failsafe(self._now(), "offboard_lost",
-                              f"phase {self.phase}; the setpoint stream paused {pause_s:.2f} s (sim), past PX4's "
-                              "offboard-loss timeout: the autopilot held; OFFBOARD requested again")
-            self._enter_offboard_here(self._estimate())
-            self._event("failsafe cleared: OFFBOARD again after the autopilot's offboard-loss hold",
-                        "WARNING", "companion.failsafe")
-            return
-        self._stand_down(hb.mode)
+    def _stream_pause_s(self) -> float:
+        """The longest pause of our setpoint stream in the last 3 s of the loop's time."""
+        return self.link.offboard.longest_pause_since(self._now() - 3.0)
 
     def _stand_down(self, mode: str | None) -> None:
-        self._in_offboard = False
+        self.policy.left_offboard()
         self._hold_joints = None
         self._freeze_arms()
         self._event(
@@ -571,36 +642,58 @@ class AerialRunner:
                                "the companion stopped commanding it")
 
     def _guarded(self, est: StateEstimate, margin: float = math.inf, estimate_ok: bool = True) -> bool:
-        """Run the supervisor; True when the step may command the mission, False while holding.
-        Raises MissionAborted after landing, and VehicleTakenOver when the vehicle left OFFBOARD
-        without the companion asking."""
-        self._check_takeover()
-        action = self._failsafe_step(est, margin, estimate_ok)
-        if action is SupervisorAction.CONTINUE:
-            if self._in_hold:
-                self._in_hold = False
-                self._resume(est)
+        """Ask the flight policy (:class:`companion.control.flight.FlightPolicy`) what this tick
+        may do; True when the step may command the mission, False while holding. Raises
+        MissionAborted after landing, and VehicleTakenOver when the vehicle left OFFBOARD without
+        the companion asking."""
+        hb = self.link.telemetry.heartbeat
+        decision = self.policy.step(
+            self._now(), self._health(est, margin, estimate_ok), phase=self.phase,
+            mode=None if hb is None else hb.mode, link_ok=self.link.link_ok,
+            stream_pause_s=self._stream_pause_s())
+        self._log_new_failsafes(decision.new_failsafes, est, margin)
+        action = decision.action
+        if action is Action.STAND_DOWN:
+            self._stand_down(decision.mode)
+        if action is Action.RETAKE_OFFBOARD:
+            # PX4's own offboard-loss hold, caused by a pause in our setpoint stream (a stalled
+            # process): a failsafe of ours, not a takeover; OFFBOARD is requested again at once
+            pause_s = self._stream_pause_s()
+            self.failsafes.append("offboard_lost")
+            self.log.failsafe(self._now(), "offboard_lost",
+                              f"phase {self.phase}; the setpoint stream paused {pause_s:.2f} s, past PX4's "
+                              "offboard-loss timeout: the autopilot held; OFFBOARD requested again")
+            self.policy.left_offboard()
+            self._enter_offboard_here(self._estimate())
+            self._event("failsafe cleared: OFFBOARD again after the autopilot's offboard-loss hold",
+                        "WARNING", "companion.failsafe")
+            return False
+        if action is Action.CONTINUE:
             return True
-        if action is SupervisorAction.HOLD:
-            if not self._in_hold:
-                self._in_hold = True
-                self._event(f"failsafe: holding ({', '.join(f.value for f in self.supervisor.active)})", "WARNING", "companion.failsafe")
+        if action is Action.RESUME:
+            assert decision.resume is not None
+            self._resume(est, decision.resume)
+            return True
+        if action is Action.HOLD:
+            if decision.new_failsafes and not self._holding_announced:
+                self._holding_announced = True
+                self._event(f"failsafe: holding ({', '.join(f.value for f in self.policy.active)})", "WARNING",
+                            "companion.failsafe")
             self._freeze_arms()
             self._hold_vehicle()
             return False
-        self._land_now(", ".join(f.value for f in self.supervisor.active) or "failsafe")
+        self._land_now(", ".join(f.value for f in self.policy.active) or "failsafe")
         raise MissionAborted(f"failsafe: {', '.join(self.failsafes)}; vehicle landed")
 
     # ------------------------------------------------------------------ the mission
     def run(self) -> RunResult:
         wall0 = time.monotonic()
-        self.supervisor = Supervisor(recover_timeout_s=self.opts.recover_timeout_s)
-        self._in_hold = False
+        self.policy = FlightPolicy(recover_timeout_s=self.opts.recover_timeout_s)
+        self.supervisor = self.policy.supervisor
         self._vehicle_holding = False
-        self._hold_thread: threading.Thread | None = None
-        self._hold_retry_at = 0.0
-        self._in_offboard = False
-        """True while the companion flies the vehicle in OFFBOARD (it left no other mode asked)."""
+        self._holding_announced = False
+        self._hold_request: Request | None = None
+        self._hold_retry_at = -math.inf
         self._q_cmd = {s: np.asarray(HOME_POSITION_RAD[s], dtype=float) for s in SIDES}
         self._joints_sent: tuple[Sequence[float], Sequence[float]] | None = None  # the last arm command
         self._last_mocap_seq_used = -2
@@ -656,12 +749,34 @@ class AerialRunner:
         )
 
     def _try_land(self) -> None:
+        """On the way out (an abort, Ctrl-C in flight): ask for AUTO.LAND and give the answer up
+        to a second of the loop's time."""
         try:
             hb = self.link.telemetry.heartbeat
             if hb is not None and hb.armed and self.link.link_ok:
-                self.link.commands.land()
+                req = self.requests.start(land_request())
+                t_end = self._now() + 1.0
+                nxt = self._now()
+                while not req.done and self._now() < t_end:
+                    nxt = self._tick(nxt)
         except Exception:  # noqa: BLE001 - best effort on the way out
             pass
+
+    def _request_streams(self) -> dict[str, str]:
+        """The telemetry the loop reads, at its rates (SET_MESSAGE_INTERVAL, one after the other);
+        a refusal is reported, not fatal: returns ``{message: reason}`` of the refused ones."""
+        names = list(CONTROL_STREAMS_HZ)
+        parts = [message_interval_request(int(getattr(mavlink, f"MAVLINK_MSG_ID_{n}")), CONTROL_STREAMS_HZ[n])
+                 for n in names]
+        seq = SequenceRequest("telemetry streams", parts, tolerate=lambda _r: True)
+        self._run_request(seq, self._hold_home_arms if not self._joints_sent else self._hold_commanded_arms)
+        refused = {}
+        for part, err in seq.errors:
+            name = names[parts.index(part)]
+            refused[name] = str(err)
+            self.link.connection.emit_event("stream_refused", f"{name} at {CONTROL_STREAMS_HZ[name]:g} Hz: {err}",
+                                            "warning")
+        return refused
 
     def _hold_home_arms(self) -> None:
         self._q_cmd = {s: np.asarray(HOME_POSITION_RAD[s], dtype=float) for s in SIDES}
@@ -669,14 +784,16 @@ class AerialRunner:
 
     def _fly(self) -> None:
         o = self.opts
-        link, tm = self.link, self.link.telemetry
+        tm = self.link.telemetry
+        self._first_tick()
         self._set_phase("preflight")
         try:
-            link.wait_vehicle(timeout_s=o.connect_timeout_s)
-        except LinkError as exc:
+            self._wait("the vehicle's heartbeat", lambda: self.link.connection.state is not LinkState.CONNECTING,
+                       o.connect_timeout_s)
+        except MissionAborted as exc:
             raise MissionAborted(f"no vehicle heartbeat on {o.mavlink_url} within {o.connect_timeout_s:.0f} s") from exc
         self._t_start = self._now()
-        refused = link.request_streams()
+        refused = self._request_streams()
         if refused:
             self._event(f"telemetry streams not set: {', '.join(sorted(refused))} (the autopilot's rates stay)",
                         "WARNING")
@@ -720,7 +837,7 @@ class AerialRunner:
         tm = self.link.telemetry
         bit = mavlink.MAV_SYS_STATUS_PREARM_CHECK
         t0 = self._now()
-        wall_end = time.monotonic() + self.opts.connect_timeout_s * 4 + 30
+        wall_end = math.inf if self.lockstep else time.monotonic() + self.opts.connect_timeout_s * 4 + 30
         said = False
         nxt = t0
         while True:
@@ -749,14 +866,14 @@ class AerialRunner:
     # --- phases ---------------------------------------------------------------------------
     def _phase_takeoff(self, phase: S.TakeoffPhase) -> None:
         self._set_phase("takeoff", f"{phase.altitude_m} m")
-        link, tm = self.link, self.link.telemetry
+        tm = self.link.telemetry
         self._hold_home_arms()
         self._wait_armable()
-        link.commands.arm()
+        self._run_request(arm_request(), self._hold_home_arms)
         self._wait("arming", lambda: tm.heartbeat.armed, 10.0, self._hold_home_arms)
         self._home_ned = np.array(self._estimate().position_ned)
         self._takeoff_alt_m = phase.altitude_m
-        link.commands.takeoff(altitude_m=phase.altitude_m)
+        self._run_request(takeoff_request(phase.altitude_m), self._hold_home_arms)
         target_z = self._home_ned[2] - phase.altitude_m
 
         def reached() -> bool:
@@ -902,7 +1019,7 @@ class AerialRunner:
 
     def _phase_land(self, _phase: S.LandPhase) -> None:
         self._set_phase("land")
-        link, tm = self.link, self.link.telemetry
+        tm = self.link.telemetry
         # arms back to the take-off/landing pose (section 6.2) while hovering
         q0 = {s: np.asarray(self._q_cmd[s], dtype=float) for s in SIDES}
         q1 = {s: np.asarray(HOME_POSITION_RAD[s], dtype=float) for s in SIDES}
@@ -923,14 +1040,14 @@ class AerialRunner:
                 self._send_joints(self._q_cmd["left"], self._q_cmd["right"])
                 self._send_vehicle(hold_pos, [0.0, 0.0, 0.0], self._yaw_ref_ned)
             nxt = self._tick(nxt)
-        self._in_offboard = False
-        link.commands.land()
+        self.policy.left_offboard()
 
         def each() -> None:
             est = self._estimate()
             self._log_state(est)
             self._send_joints(self._q_cmd["left"], self._q_cmd["right"])
 
+        self._run_request(land_request(), each)
         self._wait("landing and auto-disarm", lambda: tm.heartbeat is not None and not tm.heartbeat.armed,
                    self.opts.phase_timeout_s, each)
         self._event("landed and disarmed")

@@ -52,6 +52,7 @@ class RunResult:
             f"result: {'SUCCESS' if self.success else 'FAILED'} ({self.reason})",
             f"log: {self.log_path}",
             f"steps: {self.steps}, simulated {self.sim_duration_s:.1f} s in {self.wall_duration_s:.1f} s wall"
+            f" (speed achieved {self.sim_duration_s / max(self.wall_duration_s, 1e-9):.2f}x)"
             f", deadline misses {self.deadline_misses}",
             f"smallest safety margin: {self.min_safety_margin:.4f}",
         ]

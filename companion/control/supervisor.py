@@ -112,7 +112,7 @@ class Supervisor:
         if failures:
             if self._since_s is None:
                 self._since_s = now_s
-            if now_s - self._since_s >= self.recover_timeout_s:
+            if now_s - self._since_s >= self.recover_timeout_s - 1e-9:  # ticks are floats
                 self._landing = True
                 return SupervisorAction.LAND, new
             return SupervisorAction.HOLD, new

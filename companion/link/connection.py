@@ -193,6 +193,7 @@ class MavlinkConnection:
         time_source: Callable[[], float] = time.monotonic,
         sim_clock: SimClock | None = None,
         mav_type: int = mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+        threaded: bool = True,
     ) -> None:
         self.url = url if isinstance(url, LinkUrl) else parse_link_url(url)
         if not 1 <= system_id <= 255:
@@ -241,6 +242,13 @@ class MavlinkConnection:
         self._n_losses = 0
         self._n_foreign = 0
         self._n_signing_rejected = 0
+        #: False: no threads; the owner calls :meth:`pump` and :meth:`service` from its own loop
+        #: (the companion's control loop, so that what it hears and sends falls on its ticks)
+        self.threaded = bool(threaded)
+        self._last_seq_from: dict[tuple[int, int], int] = {}
+        self._in_sync = True
+        self.sync_grace_expired = 0
+        self._next_heartbeat_s: float | None = None
 
     # ---------------------------------------------------------------- life cycle
 
@@ -280,6 +288,8 @@ class MavlinkConnection:
             )
         self._conn = conn
         self._stop.clear()
+        if not self.threaded:
+            return self
         self._threads = [
             threading.Thread(target=self._receive_loop, name=f"mavlink-rx {u}", daemon=True),
             threading.Thread(target=self._heartbeat_loop, name=f"mavlink-hb {u}", daemon=True),
@@ -354,8 +364,93 @@ class MavlinkConnection:
         return min(wall, sim_age)
 
     def time_boot_ms(self) -> int:
-        """Milliseconds since this connection object was created (our ``time_boot_ms``)."""
+        """Our ``time_boot_ms``: milliseconds since this connection object was created, or the
+        time of ``time_source`` when the connection is pumped (the loop's clock: sim time in a
+        simulation, so that what is sent does not depend on the wall clock)."""
+        if not self.threaded:
+            return int(max(0.0, self.time_source()) * 1000.0) & 0xFFFFFFFF
         return int((time.monotonic() - self._started_s) * 1000.0) & 0xFFFFFFFF
+
+    @property
+    def last_sent_seq(self) -> int | None:
+        """MAVLink header sequence of the last frame we sent (None before the first)."""
+        if self._conn is None or self._n_sent == 0:
+            return None
+        return (int(self._conn.mav.seq) - 1) % 256
+
+    def last_seq_from(self, system_id: int, component_id: int) -> int | None:
+        """Header sequence of the last frame received from (system, component), or None."""
+        return self._last_seq_from.get((system_id, component_id))
+
+    # ---------------------------------------------------------------- pumped mode
+
+    def pump(self, until_seq: int | None = None, *, grace_s: float = 0.05) -> int:
+        """Read and dispatch, on the caller's thread, every frame that has arrived (pumped mode:
+        ``threaded=False``). With ``until_seq`` (the vehicle's last frame of a lockstep tick, its
+        8-bit header sequence) it also waits for that frame, at most ``grace_s`` of wall time:
+        a UDP datagram can be lost (counted in :attr:`sync_grace_expired`; after a miss it does
+        not wait again until a tick finds its frame already there). Returns the frames read."""
+        from arms.lockstep import seq8_reached
+
+        conn = self._conn
+        if conn is None:
+            raise LinkError("the MAVLink connection is not started")
+        n = self._drain(conn)
+        if until_seq is None:
+            return n
+        vehicle = self.vehicle_ids
+        if seq8_reached(self._last_seq_from.get(vehicle), until_seq):
+            self._in_sync = True
+            return n
+        if not self._in_sync:
+            return n
+        deadline = time.monotonic() + grace_s
+        fd = getattr(conn, "fd", None)
+        while not seq8_reached(self._last_seq_from.get(vehicle), until_seq):
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                self._in_sync = False
+                self.sync_grace_expired += 1
+                break
+            if fd is not None:
+                select.select([fd], [], [], remaining)
+            else:
+                time.sleep(min(remaining, 0.001))
+            n += self._drain(conn)
+        return n
+
+    def _drain(self, conn: Any) -> int:
+        n = 0
+        while True:
+            try:
+                msg = conn.recv_msg()
+            except (OSError, ValueError) as exc:
+                self._n_recv_errors += 1
+                if self._n_recv_errors in (1, 10, 100, 1000):
+                    self.emit_event("receive_error", f"MAVLink receive error on {self.url}: {exc}", "warning")
+                return n
+            except Exception as exc:  # a pymavlink decoding bug must not stop the loop
+                self._n_recv_errors += 1
+                if self._n_recv_errors in (1, 10, 100, 1000):
+                    self.emit_event("receive_error", f"MAVLink decode error on {self.url}: {exc!r}", "warning")
+                continue
+            if msg is None:
+                return n
+            n += 1
+            self._handle(msg)
+
+    def service(self) -> None:
+        """Pumped mode: send our HEARTBEAT when due and check the vehicle's, on ``time_source``
+        (the loop calls it once per tick)."""
+        now = self.time_source()
+        period = 1.0 / self.heartbeat_rate_hz
+        if self._next_heartbeat_s is None or now >= self._next_heartbeat_s:
+            self._next_heartbeat_s = now + period if self._next_heartbeat_s is None else max(
+                self._next_heartbeat_s + period, now)
+            if self._conn is not None:
+                self.send(self._conn.mav.heartbeat_encode(
+                    self.mav_type, mavlink.MAV_AUTOPILOT_INVALID, 0, 0, mavlink.MAV_STATE_ACTIVE))
+        self._check_link()
 
     def wait_vehicle(self, timeout_s: float = 10.0) -> tuple[int, int]:
         """Block until a vehicle heartbeat arrives; return its (system id, component id)."""
@@ -486,6 +581,7 @@ class MavlinkConnection:
         if wanted is not None and src_sys != wanted:
             self._n_foreign += 1
             return
+        self._last_seq_from[(src_sys, src_comp)] = msg.get_seq()
         self._n_received += 1
         self._counts[mtype] += 1
         dq = self._recent.get(mtype)

@@ -27,7 +27,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from companion.link._mav import mavlink
@@ -82,11 +82,15 @@ def _vec3(name: str, value: Sequence[float]) -> tuple[float, float, float]:
 class OffboardStream:
     """Streams the latest valid :class:`PositionSetpoint` at ``rate_hz`` (see module docstring)."""
 
-    def __init__(self, connection: MavlinkConnection, *, rate_hz: float = 50.0) -> None:
+    def __init__(self, connection: MavlinkConnection, *, rate_hz: float = 50.0,
+                 time_source: Callable[[], float] = time.monotonic) -> None:
         if not 2.0 < rate_hz <= 500.0:
             raise ValueError(f"offboard rate_hz must be in (2, 500] (PX4 needs > 2 Hz), got {rate_hz}")
         self.connection = connection
         self.rate_hz = float(rate_hz)
+        #: the clock of pauses and of :meth:`keep_alive` (the control loop's, sim time in a
+        #: simulation; the stream thread runs on the wall clock)
+        self.time_source = time_source
         self._lock = threading.Lock()
         self._setpoint: PositionSetpoint | None = None
         self._stop = threading.Event()
@@ -142,7 +146,7 @@ class OffboardStream:
     def _refuse(self, reason: str) -> None:
         self.refused_count += 1
         self.last_refusal = reason
-        now = time.monotonic()
+        now = self.time_source()
         if now - self._last_report_s >= 1.0:  # report at most once a second, with the count
             self._last_report_s = now
             held = "holding the last valid setpoint" if self._setpoint else "no valid setpoint yet"
@@ -176,7 +180,7 @@ class OffboardStream:
     def last_sent_age_s(self) -> float | None:
         """Seconds since the last setpoint went out (None: never)."""
         t = self._last_sent_s
-        return None if t is None else time.monotonic() - t
+        return None if t is None else self.time_source() - t
 
     def send_now(self) -> bool:
         """Send the current setpoint immediately (also done by the thread at every period)."""
@@ -195,16 +199,27 @@ class OffboardStream:
         ok = conn.send(msg)
         if ok:
             self.sent_count += 1
-            now = time.monotonic()
+            now = self.time_source()
             last = self._last_sent_s
             if last is not None and now - last > 0.05:
                 self.pauses.append((now, now - last))
             self._last_sent_s = now
         return ok
 
+    def keep_alive(self) -> bool:
+        """From the control loop (instead of the stream thread): send the setpoint again if none
+        went out for ``1/rate_hz`` of :attr:`time_source`, so PX4's offboard watchdog stays fed
+        at the stream rate in the loop's time. Returns True if it sent."""
+        last = self._last_sent_s
+        if self._setpoint is None:
+            return False
+        if last is not None and self.time_source() - last < 0.9 / self.rate_hz:
+            return False
+        return self.send_now()
+
     def longest_pause_since(self, since_s: float) -> float:
-        """The longest pause between two setpoints sent that ended after monotonic time
-        ``since_s`` [s of wall time] (0 if none over 50 ms)."""
+        """The longest pause between two setpoints sent that ended after time ``since_s`` of
+        :attr:`time_source` (0 if none over 50 ms)."""
         return max((gap for end, gap in list(self.pauses) if end >= since_s), default=0.0)
 
     def _run(self) -> None:
@@ -216,7 +231,7 @@ class OffboardStream:
                 # already keeps PX4's offboard watchdog fed: the stream sends only when none did,
                 # so the vehicle sees at least rate_hz setpoints, not rate_hz on top of the loop's.
                 last = self._last_sent_s
-                if last is None or time.monotonic() - last >= 0.9 * period:
+                if last is None or self.time_source() - last >= 0.9 * period:
                     self.send_now()
             except Exception as exc:  # never let the keep-alive die silently
                 self.connection.emit_event("offboard_error", f"offboard stream send failed: {exc!r}", "error")

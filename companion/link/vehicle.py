@@ -97,11 +97,17 @@ class VehicleLink:
         on_event: Callable[[LinkEvent], None] | None = None,
         on_link_state: Callable[[LinkState, float], None] | None = None,
         sim_clock: SimClock | None = None,
+        time_source: Callable[[], float] | None = None,
     ) -> None:
+        # time_source (the control loop's tick clock) makes the link *pumped*: no threads, the
+        # loop reads, dispatches and sends on its own ticks (MavlinkConnection.pump/service), and
+        # every age and rate limit counts in the loop's time
+        pumped = time_source is not None
+        extra = {"time_source": time_source} if pumped else {}
         self.connection = MavlinkConnection(
             url, system_id=system_id, component_id=component_id,
             vehicle_system_id=vehicle_system_id, link_timeout_s=link_timeout_s, signing=signing,
-            sim_clock=sim_clock,
+            sim_clock=None if pumped else sim_clock, threaded=not pumped, **extra,
         )
         if on_event is not None:
             self.connection.add_event_listener(on_event)
@@ -109,8 +115,8 @@ class VehicleLink:
             self.connection.add_link_state_callback(on_link_state)
         self.telemetry = Telemetry(self.connection)
         self.commands = Commands(self.connection, timeout_s=command_timeout_s, tries=command_tries)
-        self.offboard = OffboardStream(self.connection, rate_hz=setpoint_rate_hz)
-        self.vision = VisionForwarder(self.connection, rate_hz=vision_rate_hz)
+        self.offboard = OffboardStream(self.connection, rate_hz=setpoint_rate_hz, **extra)
+        self.vision = VisionForwarder(self.connection, rate_hz=vision_rate_hz, **extra)
 
     def start(self) -> VehicleLink:
         """Open the link and start its threads (raises LinkError if the port cannot open)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -54,6 +54,7 @@ class VisionForwarder:
         position_std_m: float = 0.01,
         velocity_std_m_s: float = 0.05,
         angle_std_rad: float = 0.02,
+        time_source: Callable[[], float] = time.monotonic,
     ) -> None:
         if not 1.0 <= rate_hz <= 100.0:
             raise ValueError(f"vision rate_hz must be in [1, 100] Hz (EKF2 wants 30-50), got {rate_hz}")
@@ -63,6 +64,7 @@ class VisionForwarder:
                 raise ValueError(f"{name} must be positive and finite, got {v}")
         self.connection = connection
         self.rate_hz = float(rate_hz)
+        self.time_source = time_source  # the rate limit's clock (the loop's: sim time in a simulation)
         self._pose_cov = pose_covariance_upper_triangle(position_std_m**2, angle_std_rad**2)
         vv = velocity_std_m_s**2
         self._vel_cov = pose_covariance_upper_triangle(vv, angle_std_rad**2)
@@ -107,7 +109,7 @@ class VisionForwarder:
                 or not 0.5 < np.linalg.norm(q) < 1.5):
             self.refused_count += 1
             return False
-        now = time.monotonic()
+        now = self.time_source()
         with self._lock:
             if self._last_send_wall is not None and now - self._last_send_wall < 1.0 / self.rate_hz:
                 self.skipped_count += 1

@@ -1,0 +1,171 @@
+"""Where the control loop's ticks come from: the simulator's lockstep clock, or a timer.
+
+The loop does everything at its ticks: it reads what has arrived (MAVLink, motion capture, arm
+states, all *pumped* on its own thread), decides, sends, and logs, all stamped with the tick's
+time (:class:`TickClock`). Two sources of ticks:
+
+* :class:`LockstepTicks`, against ``vehicle-sim --lockstep`` (:mod:`arms.lockstep`): a tick is a
+  clock sample ``t``; before the loop takes it, it holds everything the sample announces (the
+  simulator's last MAVLink frame, its newest mocap sample, the arm emulator's states of the
+  previous tick); when its step is done it acknowledges ``t`` naming its last MAVLink frame and arm
+  commands, and the simulator goes on only then. Every tick is taken, at its exact sim time, none
+  late, none skipped, whatever the machine's load: the same mission and seed give the same log.
+* the timer (:meth:`TickClock.sleep_until`): the sim clock of a free-running simulator (``--no-lockstep``) or
+  the wall clock of a real vehicle; late ticks are counted as deadline misses.
+
+A simulator that stops publishing its clock (killed, or lockstep held for good) must still look
+like a lost link to the flight logic, so after :data:`SIM_CLOCK_STALL_S` of wall time without a
+sample the tick clock goes on at the announced speed from the last sim time (``stalled``).
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from typing import Any
+
+import zenoh
+
+from arms.bus import Clock, Keys, PayloadError, decode_json_object
+from arms.lockstep import (
+    COMPANION_PEER,
+    ClockTick,
+    TurnAck,
+    decode_clock_tick,
+    encode_turn_ack,
+    liveliness_key,
+)
+
+__all__ = ["LockstepTicks", "SIM_CLOCK_STALL_S", "TickClock"]
+
+#: No clock sample (not even a held one) for this long [wall s]: the simulator is gone.
+SIM_CLOCK_STALL_S = 0.5
+
+
+class TickClock:
+    """The loop's time: the time of the current tick, the same for everything done in it.
+
+    ``bus_clock``: the :class:`arms.bus.Clock` fed by ``{ns}/clock`` (sim time, or the wall clock
+    on a real vehicle)."""
+
+    def __init__(self, bus_clock: Clock) -> None:
+        self.bus = bus_clock
+        self._t = 0.0
+        self.stalled = False
+
+    def now(self) -> float:
+        return self._t
+
+    def set(self, t: float) -> None:
+        """Move to tick time ``t`` (never backwards)."""
+        if t > self._t:
+            self._t = t
+
+    @property
+    def is_sim(self) -> bool:
+        return self.bus.is_sim
+
+    @property
+    def speed(self) -> float:
+        return self.bus.speed
+
+    @property
+    def lockstep(self) -> bool:
+        return self.bus.lockstep
+
+    def sample_wall_age_s(self) -> float:
+        return self.bus.sample_wall_age_s()
+
+    def wait_bus(self, t: float) -> float:
+        """Timer ticks: sleep until the bus clock reaches ``t`` and return its time then. A sim
+        clock without samples for :data:`SIM_CLOCK_STALL_S` (a stopped simulator) no longer moves:
+        time then goes on from the last tick at the announced speed (``stalled``), so that the
+        flight logic sees a lost link instead of freezing."""
+        bus = self.bus
+        while True:
+            now = bus.now()
+            if now >= t:
+                self.stalled = False
+                return now
+            speed = max(bus.speed, 1e-6)
+            if bus.is_sim and bus.sample_wall_age_s() > SIM_CLOCK_STALL_S:
+                self.stalled = True
+                time.sleep(max(0.0, t - self._t) / speed)
+                return t
+            time.sleep(min((t - now) / speed, 0.005))
+
+
+class LockstepTicks:
+    """The lockstep clock of ``vehicle-sim --lockstep`` on ``{ns}/clock`` (see the module
+    docstring). Also feeds ``bus_clock`` with every sample."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, bus_clock: Clock, *, peer: str = COMPANION_PEER) -> None:
+        self.keys = keys
+        self.bus = bus_clock
+        self.peer = peer
+        self._cv = threading.Condition()
+        self._ticks: deque[ClockTick] = deque()
+        self._last_sample_wall = -math.inf
+        self.malformed = 0
+        self.last_taken: float | None = None
+        self._sub = session.declare_subscriber(keys.clock, self._on_clock)
+        self._ack_pub = session.declare_publisher(keys.clock_ack(peer), express=True)
+        self._token: Any = None
+        self._session = session
+
+    def announce(self) -> None:
+        """Declare this peer's liveliness token: the simulator waits for it from now on."""
+        if self._token is None:
+            self._token = self._session.liveliness().declare_token(liveliness_key(self.keys.namespace, self.peer))
+
+    def _on_clock(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
+        try:
+            self.bus.on_clock_sample(payload, self.keys.clock)
+            tick = decode_clock_tick(decode_json_object(payload, self.keys.clock), self.keys.clock)
+        except PayloadError:
+            with self._cv:
+                self.malformed += 1
+            return
+        with self._cv:
+            self._last_sample_wall = time.monotonic()
+            if tick is not None:
+                self._ticks.append(tick)
+            self._cv.notify_all()
+
+    @property
+    def lockstep(self) -> bool:
+        return self.bus.lockstep
+
+    def next_tick(self, after_s: float | None, *, stall_s: float = SIM_CLOCK_STALL_S) -> ClockTick | None:
+        """The first tick later than ``after_s`` (None: any), waiting for it; None when no clock
+        sample at all came for ``stall_s`` of wall time (the simulator stopped)."""
+        with self._cv:
+            while True:
+                while self._ticks:
+                    tick = self._ticks.popleft()
+                    if after_s is None or tick.sim_time_s > after_s + 1e-9:
+                        self.last_taken = tick.sim_time_s
+                        return tick
+                silent = time.monotonic() - self._last_sample_wall
+                if silent >= stall_s:
+                    return None
+                self._cv.wait(stall_s - silent)
+
+    def ack(self, t: float, *, mavlink: tuple[int, int, int] | None, arm_command_seq: dict[str, int]) -> None:
+        """Tick ``t`` done: what was sent in it (the simulator waits for it)."""
+        try:
+            self._ack_pub.put(encode_turn_ack(TurnAck(t, mavlink, dict(arm_command_seq))))
+        except Exception:  # noqa: BLE001 - a session closing; the simulator's peer timeout copes
+            pass
+
+    def close(self) -> None:
+        for obj in (self._token, self._sub, self._ack_pub):
+            if obj is not None:
+                try:
+                    obj.undeclare()
+                except Exception:  # noqa: BLE001
+                    pass
+        self._token = None
