@@ -2,11 +2,15 @@
 
 With no arguments it listens on tcp/127.0.0.1:7447 (multicast scouting off) under the namespace
 ``uav1``. Bad arguments give a message naming the option and exit code 2; SIGTERM and SIGINT stop
-it cleanly (exit code 0).
+it cleanly (exit code 0), printing the emulator's counters (``ArmEmulator.stats()``) on a
+``stats`` line first. The emulator is always a possible lockstep peer of ``vehicle-sim
+--lockstep`` (its liveliness token is declared, a lockstep clock drives it); ``--lockstep`` also
+keeps it silent until the simulator's clock starts.
 """
 
 from __future__ import annotations
 
+import json
 import signal
 import sys
 import threading
@@ -48,6 +52,10 @@ def emulate(
     added_latency_s: Annotated[float, typer.Option("--added-latency-s", help="Fault: extra delay before a command reaches the servos [s].")] = 0.0,
     latency_s: Annotated[float, typer.Option("--latency-s", help="Servo-bus transport latency of the model [s].")] = 0.002,
     seed: Annotated[int, typer.Option("--seed", help="Seed of the fault generator.")] = 0,
+    lockstep: Annotated[
+        bool,
+        typer.Option("--lockstep", help="Wait for the simulator's clock: no state on the wall clock, so a lockstep run's states are reproducible from its first tick (a lockstep clock is followed with or without this)."),
+    ] = False,
 ) -> None:
     """Emulate the two 4-joint arms: commands in, joint states out, an info queryable."""
     from arms.emulator import ArmEmulator, EmulatorConfig, default_listen, parse_stuck_joint
@@ -65,6 +73,7 @@ def emulate(
             drop_fraction=drop_fraction,
             added_latency_s=added_latency_s,
             seed=seed,
+            lockstep=lockstep,
         )
     except ValueError as exc:
         _usage_error(str(exc).replace("ServoParams.latency_s", "--latency-s"))
@@ -106,6 +115,7 @@ def emulate(
         runner.join(0.1)
     emulator.close()
     session.close()
+    typer.echo(f"arms-emulator: stats {json.dumps(emulator.stats(), separators=(',', ':'))}")
     typer.echo("arms-emulator: stopped")
 
 

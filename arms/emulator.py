@@ -18,6 +18,25 @@ What it does, per arm (keys from :class:`arms.bus.Keys`):
 
 Faults (seeded with ``seed``): stuck joints (from ``stuck_after_s`` on), a fraction of command and
 state messages dropped in transport, added command latency.
+
+Lockstep (:mod:`arms.lockstep`): while the clock samples say ``"lockstep": true`` the loop is
+driven by the simulator's ticks instead of a timer. For each new tick ``t`` (a held sample with a
+new ``t`` is a tick; a repeated ``t`` is not) it
+
+1. waits until its command intake has seen, per side, the command ``seq`` the companion's ack in
+   the tick announces (received counts, whatever becomes of the command: accepted, refused, or
+   lost to ``drop_fraction``), at most :data:`LOCKSTEP_COMMAND_WAIT_S` of wall time
+   (``stats()["lockstep_command_waits_expired"]``: a companion killed mid-tick);
+2. takes, in the loop thread and per side in arrival order, the commands up to the announced one
+   and schedules each at its ``stamp`` + latency (sim time; at the model's current time if that
+   is already past, at ``t`` + latency at the latest), not at its arrival;
+3. steps both arms to ``t``, publishes the states due on the ``rate_hz`` grid of sim time (one per
+   side per 10 ms tick at 100 Hz) stamped exactly ``t``, and acknowledges ``t`` on
+   ``{ns}/clock/ack/arms-emulator`` naming the last state ``seq`` published per side.
+
+Drops are then drawn from per-side generators of their own (commands, states) seeded by ``seed``,
+in an order that depends only on the sim-time inputs, so a run is reproducible byte for byte. The
+liveliness token ``{ns}/lockstep/peer/arms-emulator`` is declared for the emulator's lifetime.
 """
 
 from __future__ import annotations
@@ -36,13 +55,21 @@ import zenoh
 
 from arms.bus import (
     ARM_SIDES,
-    ARMS_EMULATOR_PEER,
     DEFAULT_NAMESPACE,
     Clock,
     Keys,
     PayloadError,
-    publish_clock_ack,
+    decode_json_object,
     validate_namespace,
+)
+from arms.lockstep import (
+    ARMS_EMULATOR_PEER,
+    COMPANION_PEER,
+    ClockTick,
+    TurnAck,
+    decode_clock_tick,
+    encode_turn_ack,
+    liveliness_key,
 )
 from arms.protocol import (
     COUNTER_NAMES,
@@ -61,7 +88,7 @@ from arms.protocol import (
 )
 from arms.servo import ServoChain, ServoParams
 
-__all__ = ["ArmEmulator", "EmulatorConfig", "StuckJoint", "parse_stuck_joint"]
+__all__ = ["LOCKSTEP_COMMAND_WAIT_S", "ArmEmulator", "EmulatorConfig", "StuckJoint", "parse_stuck_joint"]
 
 _JSON_KEYS = {name: f"{json.dumps(name)}:" for name in COUNTER_NAMES}
 
@@ -73,6 +100,14 @@ smaller steps (a stalled loop) are integrated, so the model catches up."""
 _MAX_WAIT_S = 0.1
 """Longest the loop sleeps [s of wall time] without a due tick (a safety net: it is woken when a
 clock sample makes the next tick due earlier, or on stop())."""
+
+
+LOCKSTEP_COMMAND_WAIT_S = 1.0
+"""Longest a lockstep tick waits [s of wall time] for the arm commands its clock sample announces
+(a backstop: a companion killed mid-tick must not freeze the emulator)."""
+
+_GRID_EPS = 1e-6
+"""Tolerance [periods] of the lockstep state grid: tick ``t`` is on grid point ``floor(t * rate + eps)``."""
 
 
 class _LoopClock(Clock):
@@ -130,6 +165,11 @@ class EmulatorConfig:
     added_latency_s: float = 0.0
     """Extra delay [s] before a command reaches the servos."""
     seed: int = 0
+    lockstep: bool = False
+    """Wait for the simulator's clock: no state is published on the wall clock, the model starts
+    with the first clock sample (``--lockstep``; a lockstep run's state ``seq`` then start at 0
+    at its first tick, so the run is reproducible byte for byte). Without it the emulator runs on
+    the wall clock until a clock comes, and still follows a lockstep clock when one does."""
 
     def __post_init__(self) -> None:
         validate_namespace(self.namespace)
@@ -172,6 +212,18 @@ class _Arm:
         # constant part of every state payload, and the last error message JSON-encoded
         self.json_side = f'"side":{json.dumps(side)},"joint_names":{json.dumps(list(JOINT_NAMES), separators=(",", ":"))},'
         self.json_error: tuple[str | None, str] = (None, "null")
+        self.last_published_seq: int | None = None
+        self.last_free_stamp = -math.inf  # stamp of the last state published in free-running mode
+        self.last_free_payload: bytes | None = None  # the last command received in free-running mode
+        # lockstep intake: raw payloads in arrival order (Zenoh callback), then parsed into
+        # (seq or None, stamp or None, payload) by the loop thread, which alone takes them
+        self.rx: deque[bytes] = deque()
+        self.intake: deque[tuple[int | None, float | None, bytes]] = deque()
+        self.taken_seq: int | None = None  # seq of the last command taken by a lockstep tick
+        self.given_up_seq: int | None = None  # an announced seq that never came (backstop expired)
+        index = ARM_SIDES.index(side)
+        self.command_rng = np.random.default_rng([config.seed, 1, index])
+        self.state_rng = np.random.default_rng([config.seed, 2, index])
 
 
 class ArmEmulator:
@@ -194,6 +246,21 @@ class ArmEmulator:
         self.overruns = 0
         self.reply_errors = 0
         self.last_reply_error = ""
+        # lockstep (see the module docstring); the counters are in stats()
+        self._lockstep = False  # the last clock sample said "lockstep": true
+        self._in_lockstep = False  # the model runs on lockstep ticks (since the last rebase)
+        self._ticks: deque[ClockTick] = deque()  # ticks taken by the clock callback, not yet run
+        self._last_tick_t: float | None = None
+        self._last_state_k: int | None = None  # grid point of the last lockstep states
+        self._no_state_until = -math.inf  # entering lockstep behind a free-running sim state's stamp
+        self._cmd_waiting = False
+        self.lockstep_ticks = 0
+        self.lockstep_repeated_ticks = 0
+        self.lockstep_rebases = 0
+        self.lockstep_command_waits = 0
+        self.lockstep_command_waits_expired = 0
+        self.lockstep_command_wait_s = 0.0
+        self.ack_errors = 0
         # what run() is sleeping for (read by the clock callback to decide whether to wake it)
         self._loop_waiting = False
         self._loop_next_tick = 0.0
@@ -212,6 +279,8 @@ class ArmEmulator:
         self._subscribers.append(session.declare_subscriber(self.keys.clock, self._on_clock))
         self._queryable = session.declare_queryable(self.keys.arms_info, self._on_info_query)
         self._ack_pub = session.declare_publisher(self.keys.clock_ack(ARMS_EMULATOR_PEER), express=True)
+        # last: a peer that sees the token also knows every declaration above
+        self._token = session.liveliness().declare_token(liveliness_key(config.namespace, ARMS_EMULATOR_PEER))
 
     # ------------------------------------------------------------------ Zenoh callbacks
     def _command_callback(self):
@@ -224,6 +293,12 @@ class ArmEmulator:
                 return  # {ns}/arms/SIDE/command for a side that does not exist
             payload = sample.payload.to_bytes()
             with self._lock:
+                if self._lockstep:
+                    arm.rx.append(payload)  # the loop takes it at the tick that announces it
+                    if self._cmd_waiting:
+                        self._wake.notify_all()
+                    return
+                arm.last_free_payload = payload
                 if self.config.drop_fraction > 0 and self._rng.random() < self.config.drop_fraction:
                     return  # lost in transport: the servos never see it
                 arm.in_flight.append((self._now_locked() + latency, payload))
@@ -231,14 +306,38 @@ class ArmEmulator:
         return on_command
 
     def _on_clock(self, sample: zenoh.Sample) -> None:
+        payload = sample.payload.to_bytes()
         with self._lock:
             try:
-                self._clock.on_clock_sample(sample.payload.to_bytes(), self.keys.clock)
+                tick = None
+                if b"lockstep" in payload:
+                    tick = decode_clock_tick(decode_json_object(payload, self.keys.clock), self.keys.clock)
+                self._clock.on_clock_sample(payload, self.keys.clock)
             except PayloadError:
                 self.clock_errors += 1
                 return
+            if tick is not None:
+                self._lockstep = True
+                self._take_tick_locked(tick)
+                return
+            if self._lockstep:  # a free-running clock again: wake the loop waiting for a tick
+                self._lockstep = False
+                self._wake.notify_all()
             if self._loop_waiting and self._sample_needs_loop():
                 self._wake.notify_all()
+
+    def _take_tick_locked(self, tick: ClockTick) -> None:
+        """Queue a lockstep tick for the loop if its time is new (lock held)."""
+        t = tick.sim_time_s
+        last = self._last_tick_t
+        if last is not None and t <= last:
+            if t >= last - self._clock.restart_jump_s:
+                self.lockstep_repeated_ticks += 1  # a held sample, or a stale one
+                return
+            self._ticks.clear()  # the simulator restarted from an earlier time
+        self._last_tick_t = t
+        self._ticks.append(tick)
+        self._wake.notify_all()
 
     def _sample_needs_loop(self) -> bool:
         """Whether the clock sample just taken makes the sleeping loop's plans wrong (lock held).
@@ -291,16 +390,19 @@ class ArmEmulator:
         t = self._clock.now()
         is_sim = self._clock.is_sim
         if is_sim != self._was_sim or t < self._t_last - 1e-9 or t > self._t_last + _CLOCK_JUMP_S:
-            delta = t - self._t_last
-            self._t_start += delta
-            for arm in self._arms.values():
-                arm.t += delta
-                if arm.last_valid_t is not None:
-                    arm.last_valid_t += delta
-                arm.in_flight = deque((ta + delta, p) for ta, p in arm.in_flight)
+            self._shift_locked(t - self._t_last)
             self._was_sim = is_sim
         self._t_last = t
         return t
+
+    def _shift_locked(self, delta: float) -> None:
+        """Move every stored clock time by ``delta`` [s] (a rebase: the model does not move)."""
+        self._t_start += delta
+        for arm in self._arms.values():
+            arm.t += delta
+            if arm.last_valid_t is not None:
+                arm.last_valid_t += delta
+            arm.in_flight = deque((ta + delta, p) for ta, p in arm.in_flight)
 
     # ------------------------------------------------------------------ servo side
     def _deliver(self, arm: _Arm, payload: bytes) -> None:
@@ -413,9 +515,14 @@ class ArmEmulator:
         arm.state_seq += 1
         return payload.encode("ascii")
 
-    def step_and_publish(self) -> float:
-        """Advance both arms to now and publish their states; returns the clock time [s]."""
+    def step_and_publish(self) -> float | None:
+        """Advance both arms to now and publish their states; returns the clock time [s].
+
+        Free-running mode only: in lockstep (or with a lockstep tick just in) it does nothing and
+        returns None, the ticks drive the model."""
         with self._lock:
+            if self._lockstep or self._ticks:
+                return None
             t = self._now_locked()
             payloads = []
             for side, arm in self._arms.items():
@@ -424,20 +531,213 @@ class ArmEmulator:
                 if self.config.drop_fraction > 0 and self._rng.random() < self.config.drop_fraction:
                     continue
                 payloads.append((side, payload))
+                arm.last_published_seq = arm.state_seq - 1
+                arm.last_free_stamp = t
         for side, payload in payloads:
             self._publishers[side].put(payload)
         return t
 
+    # ------------------------------------------------------------------ lockstep
+    def _enter_lockstep_locked(self, t: float) -> None:
+        """Put the model on the lockstep timeline at tick ``t``: a rebase, the arms do not move.
+
+        The stuck joints that have not jammed yet jam ``stuck_after_s`` after this first tick (the
+        free-running time before it depends on the machine, the tick does not)."""
+        arm0 = self._arms[ARM_SIDES[0]]
+        if self._clock.is_sim and self._was_sim and t <= arm0.last_free_stamp < t + self._clock.restart_jump_s:
+            self._no_state_until = arm0.last_free_stamp  # never a stamp twice, nor backwards
+        else:
+            self._no_state_until = -math.inf
+        self._shift_locked(t - arm0.t)
+        if any(arm.stuck_pending for arm in self._arms.values()):
+            self._t_start = t
+        for arm in self._arms.values():
+            arm.t = t  # the same for both arms (they are always stepped together), to the bit
+            if not self._in_lockstep and arm.last_free_payload is not None:
+                # a command received just before the first tick was taken already
+                arm.taken_seq = self._parse_command(arm.last_free_payload)[0]
+                arm.last_free_payload = None
+        self._t_last = t
+        self._was_sim = True
+        self._last_state_k = None
+        self._in_lockstep = True
+        self.lockstep_rebases += 1
+
+    def _leave_lockstep_locked(self) -> float:
+        """Back to free-running: what the intake still holds is scheduled; returns the model time."""
+        self._drain_rx_locked()
+        for arm in self._arms.values():
+            self._take_commands_locked(arm, len(arm.intake), arm.t)
+        self._in_lockstep = False
+        return self._arms[ARM_SIDES[0]].t
+
+    @staticmethod
+    def _parse_command(payload: bytes) -> tuple[int | None, float | None]:
+        """``seq`` and ``stamp`` of a command payload, None for what is missing or invalid (the
+        servos judge the payload itself when it reaches them)."""
+        try:
+            obj = decode_json_object(payload, "command")
+        except PayloadError:
+            return None, None
+        seq, stamp = obj.get("seq"), obj.get("stamp")
+        if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
+            seq = None
+        if isinstance(stamp, bool) or not isinstance(stamp, (int, float)) or not math.isfinite(float(stamp)):
+            stamp = None
+        return seq, None if stamp is None else float(stamp)
+
+    def _drain_rx_locked(self) -> None:
+        for arm in self._arms.values():
+            while arm.rx:
+                payload = arm.rx.popleft()
+                arm.intake.append((*self._parse_command(payload), payload))
+
+    @staticmethod
+    def _seen(arm: _Arm, seq: int) -> bool:
+        """Whether the intake has received command ``seq`` (taken already, or waiting to be)."""
+        return arm.taken_seq == seq or arm.given_up_seq == seq or any(e[0] == seq for e in arm.intake)
+
+    def _take_commands_locked(self, arm: _Arm, n: int, t: float) -> None:
+        """Take the first ``n`` commands of the intake, in order, for the step to tick ``t``: each
+        is lost to the transport fault or scheduled at its stamp + latency (at the model's current
+        time if that is past, at ``t`` + latency at the latest: a stamp ahead of the tick is not
+        on this clock)."""
+        latency = self.config.servo.latency_s + self.config.added_latency_s
+        drop = self.config.drop_fraction
+        queue = arm.in_flight
+        for _ in range(n):
+            seq, stamp, payload = arm.intake.popleft()
+            if seq is not None:
+                arm.taken_seq = seq
+            if drop > 0 and arm.command_rng.random() < drop:
+                continue  # lost in transport: the servos never see it
+            t_due = arm.t if stamp is None else min(max(stamp + latency, arm.t), t + latency)
+            if not queue or queue[-1][0] <= t_due:
+                queue.append((t_due, payload))
+            else:  # keep the queue in delivery order (equal times: arrival order)
+                i = len(queue)
+                while i > 0 and queue[i - 1][0] > t_due:
+                    i -= 1
+                queue.insert(i, (t_due, payload))
+
+    def _lockstep_tick(self, tick: ClockTick) -> None:
+        """Run tick ``tick.sim_time_s``: commands, step, states, ack (see the module docstring)."""
+        t = tick.sim_time_s
+        rate = self.config.rate_hz
+        with self._lock:
+            arm0 = self._arms[ARM_SIDES[0]]
+            if not self._in_lockstep or t <= arm0.t or t > arm0.t + _CLOCK_JUMP_S:
+                self._enter_lockstep_locked(t)
+            companion = tick.acks.get(COMPANION_PEER)
+            announced = {} if companion is None else {
+                side: seq for side, seq in companion.arm_command_seq.items() if side in self._arms
+            }
+            deadline = None
+            while True:
+                self._drain_rx_locked()
+                missing = [side for side, seq in announced.items() if not self._seen(self._arms[side], seq)]
+                if not missing:
+                    break
+                if self._stop:
+                    return
+                now = time.monotonic()
+                if deadline is None:
+                    deadline = now + LOCKSTEP_COMMAND_WAIT_S
+                    self.lockstep_command_waits += 1
+                if now >= deadline:
+                    self.lockstep_command_waits_expired += 1
+                    for side in missing:  # not waited for again
+                        self._arms[side].given_up_seq = announced[side]
+                    break
+                self._cmd_waiting = True
+                self._wake.wait(deadline - now)
+                self._cmd_waiting = False
+                self.lockstep_command_wait_s += time.monotonic() - now
+            for side, arm in self._arms.items():
+                if companion is None:
+                    n = len(arm.intake)  # no lockstep companion: whatever came
+                elif side not in announced:
+                    n = 0  # the companion has sent this arm nothing yet
+                else:
+                    n = 0  # up to the last one at or before the announced seq
+                    for i, entry in enumerate(arm.intake):
+                        if entry[0] is not None and entry[0] <= announced[side]:
+                            n = i + 1
+                self._take_commands_locked(arm, n, t)
+                self._advance(arm, t)
+            k = math.floor(t * rate + _GRID_EPS)
+            due = (self._last_state_k is None or k > self._last_state_k) and t > self._no_state_until
+            payloads = []
+            if due:
+                self._last_state_k = k
+                drop = self.config.drop_fraction
+                for side, arm in self._arms.items():
+                    payload = self._encode_state(arm)
+                    if drop > 0 and arm.state_rng.random() < drop:
+                        continue
+                    arm.last_published_seq = arm.state_seq - 1
+                    payloads.append((side, payload))
+            ack = encode_turn_ack(TurnAck(t, arm_state_seq={
+                side: arm.last_published_seq for side, arm in self._arms.items() if arm.last_published_seq is not None
+            }))
+            self._t_last = t
+            self.lockstep_ticks += 1
+        for side, payload in payloads:
+            self._publishers[side].put(payload)
+        try:
+            self._ack_pub.put(ack)  # after the states: the simulator waits for what it names
+        except Exception:  # noqa: BLE001 - the session closing; never stop the loop for it
+            with self._lock:
+                self.ack_errors += 1
+
+    def stats(self) -> dict[str, int | float]:
+        """The emulator's own counters (the servos' are in each state's ``status.counters``)."""
+        with self._lock:
+            return {
+                "clock_errors": self.clock_errors,
+                "overruns": self.overruns,
+                "reply_errors": self.reply_errors,
+                "ack_errors": self.ack_errors,
+                "lockstep_ticks": self.lockstep_ticks,
+                "lockstep_repeated_ticks": self.lockstep_repeated_ticks,
+                "lockstep_rebases": self.lockstep_rebases,
+                "lockstep_command_waits": self.lockstep_command_waits,
+                "lockstep_command_waits_expired": self.lockstep_command_waits_expired,
+                "lockstep_command_wait_s": round(self.lockstep_command_wait_s, 6),
+            }
+
     # ------------------------------------------------------------------ loop
     def run(self) -> None:
-        """Publish at ``rate_hz`` on the emulator's clock until :meth:`stop`."""
+        """Publish at ``rate_hz`` on the emulator's clock until :meth:`stop`; in lockstep, at the
+        simulator's ticks (see the module docstring)."""
         period = 1.0 / self.config.rate_hz
         with self._lock:
             next_tick = self._now_locked()
             was_sim = self._clock.is_sim
         while True:
+            tick = None
             with self._lock:
                 while not self._stop:
+                    if self._ticks:
+                        tick = self._ticks.popleft()
+                        break
+                    if self._lockstep:
+                        # lockstep: nothing happens until the simulator's next tick (a stopped
+                        # clock just leaves the loop waiting; stop() and every tick wake it)
+                        self._wake.wait(_MAX_WAIT_S)
+                        continue
+                    if self._in_lockstep:  # a free-running clock again
+                        t_end = self._leave_lockstep_locked()
+                        was_sim = self._clock.is_sim
+                        next_tick = t_end + period  # after the last lockstep state's stamp
+                        continue
+                    if self.config.lockstep and not self._clock.is_sim:
+                        # --lockstep: no state on the wall clock; the first clock sample wakes us
+                        self._loop_waiting = True
+                        self._loop_was_sim = False
+                        self._wake.wait(_MAX_WAIT_S)
+                        self._loop_waiting = False
+                        continue
                     now = self._now_locked()
                     if self._clock.is_sim != was_sim or now < next_tick - 2 * period:
                         was_sim = self._clock.is_sim
@@ -455,9 +755,12 @@ class ArmEmulator:
                     self._loop_waiting = False
                 if self._stop:
                     return
+            if tick is not None:
+                self._lockstep_tick(tick)
+                continue
             t = self.step_and_publish()
-            if self._clock.lockstep:  # the simulator waits for our states (vehicle_sim --lockstep)
-                publish_clock_ack(self._ack_pub, t)
+            if t is None:
+                continue  # a lockstep tick came in meanwhile
             next_tick += period
             if next_tick <= t - period:
                 self.overruns += 1
@@ -478,6 +781,7 @@ class ArmEmulator:
         self._queryable.undeclare()
         for pub in [*self._publishers.values(), self._ack_pub]:
             pub.undeclare()
+        self._token.undeclare()
 
 
 def default_listen(listen: Sequence[str], connect: Sequence[str], config_file: str | None) -> list[str]:
