@@ -167,9 +167,10 @@ class EmulatorConfig:
     seed: int = 0
     lockstep: bool = False
     """Wait for the simulator's clock: no state is published on the wall clock, the model starts
-    with the first clock sample (``--lockstep``; a lockstep run's state ``seq`` then start at 0
-    at its first tick, so the run is reproducible byte for byte). Without it the emulator runs on
-    the wall clock until a clock comes, and still follows a lockstep clock when one does."""
+    with the first clock sample, and commands received before it wait in the lockstep intake
+    (``--lockstep``; a lockstep run's state ``seq`` then start at 0 at its first tick, so the run
+    is reproducible byte for byte). Without it the emulator runs on the wall clock until a clock
+    comes, and still follows a lockstep clock when one does."""
 
     def __post_init__(self) -> None:
         validate_namespace(self.namespace)
@@ -293,8 +294,10 @@ class ArmEmulator:
                 return  # {ns}/arms/SIDE/command for a side that does not exist
             payload = sample.payload.to_bytes()
             with self._lock:
-                if self._lockstep:
-                    arm.rx.append(payload)  # the loop takes it at the tick that announces it
+                if self._lockstep or (self.config.lockstep and not self._clock.is_sim):
+                    # the loop takes it at the tick that announces it (with --lockstep, also one
+                    # that overtook the simulator's first tick)
+                    arm.rx.append(payload)
                     if self._cmd_waiting:
                         self._wake.notify_all()
                     return
@@ -553,6 +556,7 @@ class ArmEmulator:
             self._t_start = t
         for arm in self._arms.values():
             arm.t = t  # the same for both arms (they are always stepped together), to the bit
+            arm.given_up_seq = None
             if not self._in_lockstep and arm.last_free_payload is not None:
                 # a command received just before the first tick was taken already
                 arm.taken_seq = self._parse_command(arm.last_free_payload)[0]
@@ -565,11 +569,15 @@ class ArmEmulator:
 
     def _leave_lockstep_locked(self) -> float:
         """Back to free-running: what the intake still holds is scheduled; returns the model time."""
+        self._flush_intake_locked()
+        self._in_lockstep = False
+        return self._arms[ARM_SIDES[0]].t
+
+    def _flush_intake_locked(self) -> None:
+        """Schedule everything the lockstep intake holds (the clock is not, or no longer, lockstep)."""
         self._drain_rx_locked()
         for arm in self._arms.values():
             self._take_commands_locked(arm, len(arm.intake), arm.t)
-        self._in_lockstep = False
-        return self._arms[ARM_SIDES[0]].t
 
     @staticmethod
     def _parse_command(payload: bytes) -> tuple[int | None, float | None]:
@@ -738,6 +746,8 @@ class ArmEmulator:
                         self._wake.wait(_MAX_WAIT_S)
                         self._loop_waiting = False
                         continue
+                    if self.config.lockstep and any(arm.rx for arm in self._arms.values()):
+                        self._flush_intake_locked()  # --lockstep, but the clock came free-running
                     now = self._now_locked()
                     if self._clock.is_sim != was_sim or now < next_tick - 2 * period:
                         was_sim = self._clock.is_sim
