@@ -33,7 +33,7 @@ def test_help_lists_every_option():
     result = CliRunner().invoke(app, ["--help"], prog_name="arms-emulator")
     assert result.exit_code == 0
     for option in ("--zenoh-listen", "--zenoh-connect", "--zenoh-config", "--namespace", "--rate-hz",
-                   "--stuck-joint", "--stuck-after-s", "--drop-fraction", "--added-latency-s", "--seed"):
+                   "--stuck-joint", "--stuck-after-s", "--drop-fraction", "--added-latency-s", "--seed", "--lockstep"):
         assert option in result.output
 
 
