@@ -130,14 +130,45 @@ class MissionIk:
         self._warm_up()
 
     def _warm_up(self) -> None:
-        """Compile (or load from numba's cache) every kernel the first control step would need,
-        now, before anything flies: a cold compile takes seconds, far more than a control period."""
+        """Run, now, before anything flies, what the first control steps run: compile (or load
+        from numba's cache) every kernel, and touch the per-step logging path once.
+
+        The exact path of an execute step: :meth:`start_execution`, two :meth:`step` calls (the
+        first builds the solver's gather cache, the second uses it), the step's safety margins,
+        task records and frame transforms (what ``StepRecorder.record`` logs), into nothing.
+
+        Then a full garbage collection: a cold numba compile leaves ~70k objects of cyclic
+        garbage (its IR and typing state) and grows the heap to ~1.9x a warm process's; the next
+        gen-2 collection, which Python runs by itself after some tens of thousands of net
+        allocations, i.e. in flight, freed them holding the GIL for ~0.25 s on an idle machine
+        (~3x a warm tree's; much longer on a loaded one). Collected here it is paid at start-up
+        (only when something compiled: from numba's cache there is nothing to collect).
+        """
+        import gc
+
+        from numba.core import event
+
+        with event.install_recorder("numba:compile") as compiled:
+            self._warm_up_steps()
+        if compiled.buffer:
+            gc.collect()
+
+    def _warm_up_steps(self) -> None:
+        from companion.control.records import frame_transforms, safety_margins, task_records
+
         warm_up()
         cfg = self.config
         x0 = np.asarray(cfg.nominal_state() if hasattr(cfg, "nominal_state") else type(cfg).initial_state(), dtype=float)
         zeta_u = np.zeros(self.system.uncontrolled_idx.size) if self.system.uncontrolled_idx.size else None
         self.start_execution(x0)
-        self.step(0.0, x0, zeta_u)
+        types = {t.name: t.type for t in self.mission.tasks}
+        for k in range(2):
+            sol = self.step(0.01 * k, x0, zeta_u)
+            margins = safety_margins(sol, self.hierarchy.tasks)
+            min(margins.values(), default=math.inf)
+            task_records(sol, self.hierarchy.tasks, types)
+            _ = sol.active, sol.zeta[0:3]
+        frame_transforms(cfg)
         for ref in self.references:
             ref.active, ref.hold_value = None, None
         self.solver.reset()
