@@ -17,6 +17,7 @@ starts through that environment variable, never through its arguments.
 from __future__ import annotations
 
 import datetime as _dt
+import gc
 import math
 import signal
 import threading
@@ -166,6 +167,11 @@ def fly_aerial(
     _install_sigint(opts.stop_event)
     status = _LiveStatus(live)
     runner = AerialRunner(mission, text, str(mission_file), log, opts, on_status=status)
+    # The IK is built and compiled (numba) now, before anything flies; what that leaves behind is
+    # collected and the survivors moved out of the collector's reach, so that no full collection
+    # of them (0.15-0.25 s holding the GIL after a cold compile) falls inside the flight.
+    gc.collect()
+    gc.freeze()
     with status:
         return runner.run()
 
@@ -207,7 +213,8 @@ def sim(
     api_local = free_port(socket.SOCK_DGRAM)
     api_remote = free_port(socket.SOCK_DGRAM)
     logdir = log.parent / f"{log.stem}-processes"
-    arms_argv = console_script("arms-emulator") + ["--zenoh-listen", endpoint, "--namespace", ns] + list(arms_arg or [])
+    arms_argv = console_script("arms-emulator") + ["--zenoh-listen", endpoint, "--namespace", ns] + (
+        ["--lockstep"] if lockstep else []) + list(arms_arg or [])
     sim_argv = console_script("vehicle-sim") + [
         "--speed", "max" if speed_k is None else f"{speed_k:g}", "--seed", str(seed), "--namespace", ns,
         "--zenoh-connect", endpoint,
