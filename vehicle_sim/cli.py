@@ -62,9 +62,39 @@ def _check_port(option: str, port: int, allow_zero: bool = True) -> None:
         _usage_error(f"{option} {port} is invalid: expected a UDP port {lo}..65535")
 
 
+def _parse_speed(text: str) -> float | None:
+    """``--speed``: ``max`` (None: as fast as possible) or a real-time factor 0 < K <= 1000."""
+    if text.strip().lower() == "max":
+        return None
+    try:
+        k = float(text)
+    except ValueError:
+        k = math.nan
+    if not (math.isfinite(k) and 0 < k <= 1000):
+        _usage_error(f"--speed {text!r} is invalid: expected max or a number 0 < K <= 1000")
+    return k
+
+
+_PEER_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+
+def _parse_peers(values: list[str]) -> tuple[str, ...]:
+    """``--lockstep-peers NAME[,NAME...]`` (repeatable): the names, in order, without repeats."""
+    out: list[str] = []
+    for value in values:
+        for name in value.split(","):
+            name = name.strip()
+            if not _PEER_RE.match(name):
+                _usage_error(f"--lockstep-peers {value!r} is invalid: expected peer names of "
+                             "letters, digits, '-' or '_' separated by commas (e.g. companion,arms-emulator)")
+            if name not in out:
+                out.append(name)
+    return tuple(out)
+
+
 @app.command()
 def simulate(
-    speed: Annotated[float, typer.Option("--speed", help="Real-time factor K: the simulation runs K times faster than real time (0 < K <= 1000).")] = 1.0,
+    speed: Annotated[str, typer.Option("--speed", metavar="K|max", help="Real-time factor K: the simulation runs K times faster than real time (0 < K <= 1000); max: as fast as it can. With --lockstep an upper bound.")] = "1",
     seed: Annotated[int, typer.Option("--seed", help="Seed of every noise source (sensors, mocap).")] = 0,
     namespace: Annotated[str, typer.Option("--namespace", help="Vehicle namespace prefixing every Zenoh key.")] = DEFAULT_NAMESPACE,
     zenoh_listen: Annotated[
@@ -103,11 +133,18 @@ def simulate(
         float | None, typer.Option("--duration-s", help="Stop after this much sim time [s] (default: run until SIGTERM/SIGINT).")
     ] = None,
     lockstep: Annotated[
-        bool, typer.Option("--lockstep", help="Never run more than 20 ms of sim time ahead of the peers that acknowledge the clock (the companion, the arm emulator): --speed becomes an upper bound, and a slow machine slows the simulation instead of starving its peers.")
+        bool, typer.Option("--lockstep", help="Turn-based lockstep (arms.lockstep): the simulation advances in 10 ms ticks and passes a tick only when every live peer (the companion, the arm emulator, holding a Zenoh liveliness token) has acknowledged it and what it sent for it has arrived, so every run sees the same inputs at the same sim times. --speed becomes an upper bound; with no peer it runs freely.")
     ] = False,
+    lockstep_peers: Annotated[
+        list[str] | None,
+        typer.Option("--lockstep-peers", metavar="NAME[,NAME...]", help="With --lockstep: the peers to wait for before stepping past sim time 0 (their acknowledgement of tick 0; names of letters, digits, '-', '_'; e.g. companion,arms-emulator)."),
+    ] = None,
+    lockstep_start_timeout_s: Annotated[
+        float, typer.Option("--lockstep-start-timeout-s", help="With --lockstep-peers: exit 1 naming the missing peers when they have not acknowledged sim time 0 after this long [wall s] (0.1..86400).")
+    ] = 60.0,
     lockstep_peer_timeout_s: Annotated[
-        float, typer.Option("--lockstep-peer-timeout-s", help="With --lockstep: a peer silent this long [wall s] is left behind, so a killed companion never freezes the simulation.")
-    ] = 1.0,
+        float, typer.Option("--lockstep-peer-timeout-s", help="With --lockstep: a live peer that has not acknowledged the tick for this long [wall s] is left behind until it acknowledges again (a backstop: a killed peer's liveliness token goes at once) (0.05..600).")
+    ] = 10.0,
     signing_key_file: Annotated[
         str | None,
         typer.Option("--signing-key-file", metavar="FILE", help="MAVLink 2 signing key: a file holding 64 hex characters (32 bytes). Default: the environment variable MAVLINK_SIGNING_KEY if set, else signing off."),
@@ -117,17 +154,19 @@ def simulate(
     from companion.link.signing_key import SigningKeyError, load_signing_key
     from vehicle_sim.mavlink_server import default_links
     from vehicle_sim.mocap import MocapConfig, MocapConfigError, parse_blackout
-    from vehicle_sim.server import ServerConfig, SimServer
+    from vehicle_sim.server import LockstepStartTimeout, ServerConfig, SimServer
 
     try:
         signing = load_signing_key(signing_key_file)
     except SigningKeyError as exc:
         _usage_error(str(exc))
         return
-    if not (math.isfinite(speed) and 0 < speed <= 1000):
-        _usage_error(f"--speed {speed} is invalid: expected 0 < K <= 1000")
-    if not (math.isfinite(lockstep_peer_timeout_s) and 0.05 <= lockstep_peer_timeout_s <= 60):
-        _usage_error(f"--lockstep-peer-timeout-s {lockstep_peer_timeout_s} is invalid: expected 0.05..60 s")
+    speed_k = _parse_speed(speed)
+    if not (math.isfinite(lockstep_peer_timeout_s) and 0.05 <= lockstep_peer_timeout_s <= 600):
+        _usage_error(f"--lockstep-peer-timeout-s {lockstep_peer_timeout_s} is invalid: expected 0.05..600 s")
+    if not (math.isfinite(lockstep_start_timeout_s) and 0.1 <= lockstep_start_timeout_s <= 86400):
+        _usage_error(f"--lockstep-start-timeout-s {lockstep_start_timeout_s} is invalid: expected 0.1..86400 s")
+    peers = _parse_peers(lockstep_peers or [])
     if chunk_steps is not None and not 1 <= chunk_steps <= 1000:
         _usage_error(f"--chunk-steps {chunk_steps} is invalid: expected 1..1000")
     for option, port in (("--api-local-port", api_local_port), ("--gcs-local-port", gcs_local_port)):
@@ -165,7 +204,7 @@ def simulate(
     try:
         config = ServerConfig(
             namespace=namespace,
-            speed=speed,
+            speed=speed_k,
             seed=seed,
             links=tuple(links),
             mocap=mocap,
@@ -176,6 +215,8 @@ def simulate(
             duration_s=duration_s,
             chunk_loops=chunk_steps,
             lockstep=lockstep,
+            lockstep_peers=peers,
+            lockstep_start_timeout_s=lockstep_start_timeout_s,
             lockstep_peer_timeout_s=lockstep_peer_timeout_s,
             signing_key=None if signing is None else signing.key,
         )
@@ -215,16 +256,23 @@ def simulate(
         f"listen {list(config.zenoh_listen)} connect {list(config.zenoh_connect)}"
     )
     print(
-        f"vehicle-sim: ready, namespace {namespace}, speed {speed}, MAVLink {link_text}, "
+        f"vehicle-sim: ready, namespace {namespace}, speed {'max' if speed_k is None else f'{speed_k:g}'}"
+        f"{', lockstep' if lockstep else ''}, MAVLink {link_text}, "
         f"Zenoh {zenoh_text}, signing "
         f"{'off' if signing is None else 'on (key from ' + signing.source + ')'}",
         flush=True,
     )
+    failed = None
     try:
         server.run()
+    except LockstepStartTimeout as exc:
+        failed = exc
     finally:
         server.close()
         print_stats()
+    if failed is not None:
+        typer.echo(f"vehicle-sim: error: {failed}", err=True)
+        raise typer.Exit(1)
     print("vehicle-sim: stopped", flush=True)
 
 

@@ -4,7 +4,9 @@ The simulation is the clock of the whole system. :class:`Pacer` keeps sim time a
 the wall time elapsed since start (``speed`` None: as fast as possible, for benchmarks and
 batch runs) and measures how late each physics chunk starts. :class:`ClockPublisher` decides when
 a clock sample is due (every 10 ms of sim time by default) and builds its payload, the one
-``arms.bus.Clock`` reads: ``{"sim_time_s", "speed", "seq"}``.
+``arms.bus.Clock`` reads: ``{"sim_time_s", "speed", "seq"}``. In lockstep the simulator publishes
+ticks at exactly ``k * period`` (:func:`tick_time`) with the payload of
+``arms.lockstep.encode_clock_sample`` instead (``vehicle_sim.server``).
 """
 
 from __future__ import annotations
@@ -88,34 +90,28 @@ class ClockPublisher:
         period_s: sim-time period between samples [s] (default 10 ms).
     """
 
-    def __init__(self, speed: float | None, period_s: float = 0.01, *, lockstep: bool = False) -> None:
+    def __init__(self, speed: float | None, period_s: float = 0.01) -> None:
         if not (math.isfinite(period_s) and period_s > 0):
             raise ValueError(f"clock period must be positive, got {period_s!r}")
         self.speed = float(speed) if speed is not None else 1.0
         self.period_s = period_s
         self.seq = 0
-        self.lockstep = lockstep
         self._next_s = 0.0
 
     def due(self, sim_time_s: float) -> bool:
         return sim_time_s + 1e-9 >= self._next_s
 
-    def held_sample(self, sim_time_s: float) -> dict[str, Any]:
-        """The payload for ``sim_time_s`` again, while lockstep holds the simulation there
-        (``"held": true``): a keep-alive that tells the peers the simulator is alive, so they do
-        not take a long wait for a stopped simulator. Schedules nothing."""
-        payload = {"sim_time_s": round(sim_time_s, 9), "speed": self.speed, "seq": self.seq,
-                   "lockstep": True, "held": True}
-        self.seq += 1
-        return payload
-
     def sample(self, sim_time_s: float) -> dict[str, Any]:
         """The payload for ``sim_time_s``; schedules the next one."""
         payload = {"sim_time_s": round(sim_time_s, 9), "speed": self.speed, "seq": self.seq}
-        if self.lockstep:
-            payload["lockstep"] = True  # peers acknowledge the time they processed (arms.bus.Clock)
         self.seq += 1
         self._next_s += self.period_s
         if self._next_s <= sim_time_s:
             self._next_s = sim_time_s + self.period_s
         return payload
+
+
+def tick_time(k: int, period_s: float) -> float:
+    """Lockstep: the sim time [s] of tick ``k``, exactly ``k * period_s`` to 1e-9 s (never
+    accumulated, so tick 100 is 1.0 and not 0.9999999999999999)."""
+    return round(k * period_s, 9)

@@ -157,6 +157,9 @@ class _Link:
         self.next_due: dict[int, float] = {}
         self.next_any = -math.inf  # earliest entry of next_due
         self.param_queue: deque[int] = deque()
+        #: MAVLink header seq of the last frame packed for sending (None: none yet), announced in
+        #: the lockstep clock sample (``mavlink_seq``)
+        self.last_seq: int | None = None
         self.tx_packets = 0
         self.tx_errors = 0
 
@@ -173,6 +176,7 @@ class _Link:
         except Exception:  # struct.error on an out-of-range field: never kill the loop
             self.tx_errors += 1
             return None
+        self.last_seq = self.mav.seq
         self.mav.seq = (self.mav.seq + 1) % 256
         return buf
 
@@ -213,6 +217,10 @@ class MavlinkServer:
         signer: signs every frame sent (a :class:`vehicle_sim.mavlink_signing.SigningGate`, the
             n-th link with link id n); None sends unsigned frames.
         wall_clock: monotonic wall clock [s] (heartbeats never pause longer than 1 s of it).
+        heartbeat_by_wall: False: heartbeats follow sim time only (lockstep: what is sent must not
+            depend on the wall clock).
+        unix_epoch_at_start_s: the UNIX time [s] sim time 0 maps to in SYSTEM_TIME (None: the
+            wall clock at start-up).
     """
 
     def __init__(
@@ -224,9 +232,12 @@ class MavlinkServer:
         gate: FrameGate | None = None,
         signer=None,
         wall_clock=time.monotonic,
+        heartbeat_by_wall: bool = True,
+        unix_epoch_at_start_s: float | None = None,
     ) -> None:
         self.vehicle = vehicle
         self._wall = wall_clock
+        self._heartbeat_by_wall = heartbeat_by_wall
         self._links: list[_Link] = []
         try:
             for link_id, cfg in enumerate(links):
@@ -236,14 +247,19 @@ class MavlinkServer:
             raise
         self._socks = [link.sock for link in self._links]
         self._signer = signer
+        if unix_epoch_at_start_s is None:
+            unix_epoch_at_start_s = time.time() - float(vehicle.time_s)
         self.telemetry = tm.TelemetryBuilder(
-            vehicle, origin=origin, unix_epoch_at_start_s=time.time() - float(vehicle.time_s)
+            vehicle, origin=origin, unix_epoch_at_start_s=unix_epoch_at_start_s
         )
         #: Counters of everything dropped or refused (name -> count).
         self.counters: Counter[str] = Counter()
         self._last_warning_s: dict[str, float] = {}
         self._last_heartbeat_wall = -math.inf
         self._last_vision_s = -math.inf
+        #: (srcSystem, srcComponent) -> MAVLink header seq of the last frame decoded from it (on
+        #: any link, before its handler; lockstep waits for the frames a peer's ack names)
+        self.rx_seq: dict[tuple[int, int], int] = {}
         self._handlers = {
             M.MAVLINK_MSG_ID_HEARTBEAT: self._on_heartbeat,
             M.MAVLINK_MSG_ID_COMMAND_LONG: self._on_command_long,
@@ -292,6 +308,10 @@ class MavlinkServer:
             out.update(self._signer.stats())
         return out
 
+    def last_sent_seq(self) -> dict[str, int | None]:
+        """Link name -> MAVLink seq of the last frame it sent (None: none yet)."""
+        return {link.name: link.last_seq for link in self._links}
+
     def poll(self) -> int:
         """Receive and handle every pending datagram on every link; returns the number read."""
         count = 0
@@ -323,7 +343,7 @@ class MavlinkServer:
         self.telemetry.vision_fresh = (now - self._last_vision_s) < 0.5
         for text in self.vehicle.commander.drain_statustexts():
             self.send_statustext(*text)
-        heartbeat_by_wall = wall - self._last_heartbeat_wall >= 1.0
+        heartbeat_by_wall = self._heartbeat_by_wall and wall - self._last_heartbeat_wall >= 1.0
         sent_heartbeat = False
         for link in self._links:
             if link.param_queue:
@@ -376,7 +396,9 @@ class MavlinkServer:
         messages = link.decoder.decode_datagram(data)
         if messages:
             link.last_sender = addr  # PX4 answers whoever talks to it
+        rx_seq = self.rx_seq
         for msg in messages:
+            rx_seq[(msg.get_srcSystem(), msg.get_srcComponent())] = msg.get_seq()
             if msg.get_srcSystem() == SYSTEM_ID and msg.get_srcComponent() == COMPONENT_ID:
                 self.counters["rx.own_id_ignored"] += 1
                 continue

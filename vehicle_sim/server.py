@@ -34,12 +34,42 @@ drains, decodes and validates: no Python callback thread is woken per sample (th
 its GIL hand-over cost more CPU than the decoding), and a state still acts from the first step
 after it arrives, as with a callback. :class:`SimServer` is usable in-process (the benchmark does
 so) and is what the ``vehicle-sim`` command runs.
+
+Lockstep (``ServerConfig.lockstep``, the turn-based protocol of :mod:`arms.lockstep`): the loop
+goes tick by tick, ``clock_period_s`` (10 ms) each, tick k at exactly ``k * period``
+(:func:`vehicle_sim.clock.tick_time`); tick 0 is published before any physics step. At tick t:
+
+1. *barrier*: hold until every live peer (liveliness token ``{ns}/lockstep/peer/{peer}`` alive,
+   acked at least once, not left behind) has acked t on ``{ns}/clock/ack/{peer}``, the MAVLink
+   frame its ack names has been received (at most ``MAVLINK_GRACE_S`` of wall time from the
+   ack's arrival; after a miss that sender is not waited for until an ack finds its frame already
+   there), and, for the arm emulator, the arm states it names have been drained; before the
+   first step, also until every expected peer (``lockstep_peers``) has acked tick 0
+   (:class:`LockstepStartTimeout` after ``lockstep_start_timeout_s``). MAVLink is handled as it
+   arrives meanwhile (the state is frozen at t, so a frame acts from t either way) and the tick is
+   re-published with ``held`` every :data:`LOCKSTEP_KEEPALIVE_S`. A live peer that does not ack
+   for ``lockstep_peer_timeout_s`` is left behind (a backstop; a killed peer's token goes at once);
+   a peer left behind rejoins with its next ack;
+2. the arm states drained are applied; pacing (``speed`` is an upper bound: the schedule is
+   re-anchored at t when the barrier made it late), answering MAVLink while it sleeps;
+3. the physics from t to t + period in ``loop_period_s`` steps with the telemetry and mocap due
+   after each, but no MAVLink nor arm state taken between them;
+4. the clock sample of t + period (:func:`arms.lockstep.encode_clock_sample`: the last MAVLink seq
+   sent per link, the newest mocap seq, the acks that released the barrier; ``seq`` = k).
+
+Nothing sent then depends on the wall clock: heartbeats follow sim time only, SYSTEM_TIME counts
+from :data:`LOCKSTEP_UNIX_EPOCH_S`, SYS_STATUS's load is 0 (MAVLink 2 signing, whose timestamps
+are wall time, is the exception). With no live peer the barrier waits for nothing: a client that
+never acks (MAVSDK, QGroundControl) sees the simulation run at ``speed``.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import re
 import select
+import socket
 import threading
 import time
 from dataclasses import dataclass, field
@@ -49,21 +79,26 @@ import numpy as np
 import zenoh
 
 from arms.bus import (
-    ACK_OF_MOCAP,
     ARM_SIDES,
     DEFAULT_ARMS_ENDPOINT,
     DEFAULT_NAMESPACE,
     Keys,
-    PayloadError,
-    decode_json_object,
     encode_json,
-    finite_float,
     open_session,
     validate_namespace,
 )
+from arms.lockstep import (
+    ARMS_EMULATOR_PEER,
+    MAVLINK_GRACE_S,
+    TurnAck,
+    decode_turn_ack,
+    encode_clock_sample,
+    liveliness_pattern,
+    seq8_reached,
+)
 from arms.protocol import decode_state
 from vehicle_sim import mavlink_telemetry as tm
-from vehicle_sim.clock import ClockPublisher, Pacer
+from vehicle_sim.clock import ClockPublisher, Pacer, tick_time
 from vehicle_sim.mavlink_frames import FrameGate
 from vehicle_sim.mavlink_server import LinkConfig, MavlinkServer, default_links
 from vehicle_sim.mavlink_signing import SigningGate
@@ -93,6 +128,37 @@ def decode_arm_state(payload: bytes, key: str) -> list[float]:
     return [float(v) for v in state.position_rad]
 
 
+_PEER_NAME_RE = re.compile(r"^[A-Za-z0-9_-]+$")
+
+#: Lockstep: the UNIX time sim time 0 maps to in SYSTEM_TIME (2025-01-01T00:00:00Z): fixed, so
+#: that nothing the simulator sends depends on the wall clock.
+LOCKSTEP_UNIX_EPOCH_S = 1735689600.0
+
+
+def validate_peer_name(name: str) -> str:
+    """A lockstep peer name (the last segment of ``{ns}/clock/ack/{peer}``): letters, digits,
+    '-' and '_' (ValueError naming ``--lockstep-peers`` otherwise)."""
+    if not isinstance(name, str) or not _PEER_NAME_RE.match(name):
+        raise ValueError(f"--lockstep-peers {name!r} is invalid: expected names of letters, "
+                         "digits, '-' or '_', separated by commas")
+    return name
+
+
+class LockstepStartTimeout(RuntimeError):
+    """Lockstep: a peer the simulator was told to expect (``lockstep_peers``) did not acknowledge
+    sim time 0 within ``lockstep_start_timeout_s`` of wall time; :meth:`SimServer.run` raises it
+    (the ``vehicle-sim`` command prints it and exits 1)."""
+
+    def __init__(self, missing: list[str], timeout_s: float, namespace: str) -> None:
+        self.missing = list(missing)
+        self.timeout_s = timeout_s
+        super().__init__(
+            f"--lockstep-peers: no acknowledgement of sim time 0 within {timeout_s:g} s of wall "
+            f"time from {', '.join(self.missing)} (on {namespace}/clock/ack/<peer>); is it "
+            "running, on the same --namespace and Zenoh endpoint? (--lockstep-start-timeout-s)"
+        )
+
+
 @dataclass(frozen=True)
 class ServerConfig:
     """Everything the simulator process is configured with (the CLI fills it).
@@ -103,6 +169,9 @@ class ServerConfig:
     zenoh_enabled: False runs without Zenoh (no clock, mocap or arm coupling), for benchmarks.
     signing_key: 32-byte MAVLink 2 signing key (None: signing off); with it the simulator signs
     what it sends and accepts only correctly signed frames (:mod:`vehicle_sim.mavlink_signing`).
+    lockstep: the turn-based lockstep of :mod:`arms.lockstep` (the module docstring above);
+    lockstep_peers: the peers to wait for before stepping past sim time 0 (their ack of tick 0),
+    at most lockstep_start_timeout_s of wall time (then :class:`LockstepStartTimeout`).
     """
 
     namespace: str = DEFAULT_NAMESPACE
@@ -121,17 +190,18 @@ class ServerConfig:
     clock_period_s: float = 0.01
     duration_s: float | None = None
     lockstep: bool = False
-    lockstep_lead_s: float = 0.02
-    lockstep_peer_timeout_s: float = 1.0
-    """A peer silent this long [wall s] is left behind (a killed companion must not freeze the
-    simulation); long enough that a peer starved by a loaded machine is waited for, not dropped
-    (0.3 s dropped the companion's mocap intake under a two-core overload at 10x)."""
+    lockstep_peers: tuple[str, ...] = ()
+    lockstep_start_timeout_s: float = 60.0
+    lockstep_peer_timeout_s: float = 10.0
+    """A live peer that has not acknowledged the tick the simulation waits at for this long
+    [wall s] is left behind until it acknowledges again: a backstop for a peer that hangs with
+    its session (and so its liveliness token) alive; a killed peer is left behind at once."""
     signing_key: bytes | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         validate_namespace(self.namespace)
         if self.speed is not None and not (math.isfinite(self.speed) and 0 < self.speed <= 1000):
-            raise ValueError(f"--speed {self.speed!r} is invalid: expected 0 < K <= 1000")
+            raise ValueError(f"--speed {self.speed!r} is invalid: expected max or 0 < K <= 1000")
         if not (math.isfinite(self.loop_period_s) and self.loop_period_s > 0):
             raise ValueError(f"loop period {self.loop_period_s!r} must be positive")
         steps = self.loop_period_s * self.physics_rate_hz
@@ -147,6 +217,34 @@ class ServerConfig:
             raise ValueError(f"the signing key must be 32 bytes, got {len(self.signing_key)}")
         if self.duration_s is not None and not (math.isfinite(self.duration_s) and self.duration_s > 0):
             raise ValueError(f"--duration-s {self.duration_s!r} is invalid: expected > 0")
+        if self.lockstep:
+            loops = self.clock_period_s / self.loop_period_s
+            if abs(loops - round(loops)) > 1e-6 or round(loops) < 1:
+                raise ValueError(f"lockstep: the clock period {self.clock_period_s} s must be a "
+                                 f"whole number of loop periods ({self.loop_period_s} s)")
+        for name in self.lockstep_peers:
+            validate_peer_name(name)
+        if not (math.isfinite(self.lockstep_peer_timeout_s) and self.lockstep_peer_timeout_s > 0):
+            raise ValueError(f"--lockstep-peer-timeout-s {self.lockstep_peer_timeout_s!r} is "
+                             "invalid: expected > 0")
+        if not (math.isfinite(self.lockstep_start_timeout_s) and self.lockstep_start_timeout_s > 0):
+            raise ValueError(f"--lockstep-start-timeout-s {self.lockstep_start_timeout_s!r} is "
+                             "invalid: expected > 0")
+
+
+@dataclass
+class _Peer:
+    """What the simulator knows of one lockstep peer (under ``SimServer._acks_lock``)."""
+
+    ack: TurnAck | None = None
+    ack_wall: float = -math.inf  # wall time [s] the last valid ack arrived
+    acks: int = 0  # valid acks received
+    token: bool = False  # its liveliness token is alive
+    left_at: int | None = None  # ``acks`` when it was left behind (it rejoins with a new ack)
+
+    def live(self) -> bool:
+        return (self.token and self.acks > 0
+                and (self.left_at is None or self.acks > self.left_at))
 
 
 class SimServer:
@@ -178,22 +276,42 @@ class SimServer:
             "mocap_published": 0, "zenoh_put_errors": 0,
         }
         self.pacer = Pacer(config.speed)
-        self.clock = ClockPublisher(config.speed, config.clock_period_s, lockstep=config.lockstep)
-        #: lockstep: peer name -> (sim time it has processed [s], wall time of that ack [s], the
-        #: producer it consumes or None: arms.bus.encode_clock_ack)
-        self._acks: dict[str, tuple[float, float, str | None]] = {}
-        self._mocap_newest_stamp = -math.inf  # of the mocap samples published
+        self.clock = ClockPublisher(config.speed, config.clock_period_s)
+        # ---- lockstep (arms.lockstep); the peers are written by Zenoh callback threads
         self._acks_lock = threading.Lock()
-        self.lockstep_wait_s = 0.0  # wall time spent waiting for peers [s]
-        self.lockstep_longest_wait_s = 0.0  # the longest single wait [s] (a peer timeout shows here)
-        self.lockstep_longest_wait_peer = ""  # the peer it waited for then
+        self._peers: dict[str, _Peer] = {}
+        self._loops_per_tick = max(1, int(round(config.clock_period_s / config.loop_period_s)))
+        self._tick_k: int | None = None  # the last tick published
+        self._tick_args: dict[str, Any] = {}  # its encode_clock_sample arguments
+        self._released_acks: dict[str, TurnAck] = {}  # the acks that released the last barrier
+        self._lockstep_started = False  # the start barrier (expected peers) has passed
+        self._mocap_seq: int | None = None  # seq of the newest mocap sample published
+        self._arm_seq: dict[str, int] = {}  # side -> newest arm-state seq drained
+        self._mav_out_of_sync: set[tuple[int, int]] = set()  # senders not waited for (a lost frame)
+        self.lockstep_wait_s = 0.0  # wall time spent held at barriers by a peer [s]
+        self.lockstep_longest_wait_s = 0.0  # the longest single barrier wait [s]
+        self.lockstep_longest_wait_peer = ""  # the peer it waited for last then
+        self.lockstep_counters: dict[str, int] = {
+            "ticks": 0, "mavlink_grace_expired": 0, "acks_malformed": 0, "peers_left_behind": 0,
+            "held_published": 0,
+        }
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._run_wall0: float | None = None
+        self._run_wall_end: float | None = None
+        self._run_sim0 = float(vehicle.time_s)
         rng = np.random.default_rng([config.seed, 0x6D6F636170])  # "mocap"
         self.mocap = MocapEmulator(config.mocap, rng)
         signer = None
         if gate is None and config.signing_key is not None:
             gate = signer = SigningGate(config.signing_key)
-        self.mavlink = MavlinkServer(vehicle, config.links, origin=config.origin, gate=gate,
-                                     signer=signer)
+        self.mavlink = MavlinkServer(
+            vehicle, config.links, origin=config.origin, gate=gate, signer=signer,
+            heartbeat_by_wall=not config.lockstep,
+            unix_epoch_at_start_s=(LOCKSTEP_UNIX_EPOCH_S - float(vehicle.time_s)
+                                   if config.lockstep else None),
+        )
         self._session = None
         self._clock_pub = None
         self._mocap_pub = None
@@ -214,11 +332,16 @@ class SimServer:
         self._session = open_session(
             listen=cfg.zenoh_listen, connect=cfg.zenoh_connect, config_file=cfg.zenoh_config
         )
-        self._clock_pub = self._session.declare_publisher(self.keys.clock)
+        # lockstep: the clock and mocap are never dropped under congestion (a peer waits for
+        # what a tick announces; a dropped sample would hold it until the peer timeout)
+        pub_opts = {"congestion_control": zenoh.CongestionControl.BLOCK} if cfg.lockstep else {}
+        self._clock_pub = self._session.declare_publisher(self.keys.clock, **pub_opts)
         if cfg.lockstep:
             self._subscribers.append(
                 self._session.declare_subscriber(self.keys.clock_ack("*"), self._on_clock_ack))
-        self._mocap_pub = self._session.declare_publisher(self.keys.mocap_pose)
+            self._subscribers.append(self._session.liveliness().declare_subscriber(
+                liveliness_pattern(cfg.namespace), self._on_liveliness, history=True))
+        self._mocap_pub = self._session.declare_publisher(self.keys.mocap_pose, **pub_opts)
         for side in ARM_SIDES:
             key = self.keys.arm_state(side)
             sub = self._session.declare_subscriber(key, zenoh.handlers.RingChannel(ARM_STATE_QUEUE))
@@ -239,6 +362,13 @@ class SimServer:
                 self._accept_arm_payload(side, key, sample.payload.to_bytes())
 
     def _accept_arm_payload(self, side: str, key: str, payload: bytes) -> None:
+        if self.config.lockstep:  # the newest seq drained, valid or not (the barrier waits for it)
+            try:
+                seq = json.loads(payload).get("seq")
+            except Exception:
+                seq = None
+            if isinstance(seq, int) and not isinstance(seq, bool):
+                self._arm_seq[side] = max(seq, self._arm_seq.get(side, seq))
         try:
             positions = decode_arm_state(payload, key)
         except Exception:  # PayloadError, or anything else: a bad sample never stops the loop
@@ -247,6 +377,13 @@ class SimServer:
             return
         with self._arm_lock:
             self._arm_targets[side] = positions
+
+    def _apply_arm_targets(self) -> None:
+        with self._arm_lock:
+            targets, self._arm_targets = self._arm_targets, {}
+        for side, positions in targets.items():
+            self.vehicle.set_arm_joint_targets(side, positions)
+            self.counters["arm_states_applied"] += 1
 
     def _put(self, publisher, payload: dict[str, Any], counter: str) -> None:
         """Publish ``payload`` and count it in ``counter`` (errors in ``zenoh_put_errors``)."""
@@ -261,6 +398,7 @@ class SimServer:
     def request_stop(self) -> None:
         """Ask :meth:`run` to return after the current chunk (thread- and signal-safe)."""
         self._stop.set()
+        self._wake()
 
     @property
     def stopped(self) -> bool:
@@ -268,28 +406,18 @@ class SimServer:
 
     def step_chunk(self) -> None:
         """One step of ``loop_period_s`` without pacing: receive, arms, physics, telemetry,
-        Zenoh."""
+        Zenoh (free-running; lockstep steps in :meth:`_lockstep_step`)."""
         work_start = time.monotonic()
         self.mavlink.poll()
         if self._arm_channels:
             self._receive_arm_states()
-        with self._arm_lock:
-            targets, self._arm_targets = self._arm_targets, {}
-        for side, positions in targets.items():
-            self.vehicle.set_arm_joint_targets(side, positions)
-            self.counters["arm_states_applied"] += 1
+        self._apply_arm_targets()
         self.vehicle.step(self._steps_per_loop)
         self.mavlink.update()
         t = float(self.vehicle.time_s)
         if self._clock_pub is not None and self.clock.due(t):
             self._put(self._clock_pub, self.clock.sample(t), "clock_published")
-        if self._mocap_pub is not None:
-            if self.mocap.capture_due(t):
-                truth = self.vehicle.truth()
-                self.mocap.capture(t, truth.position_ned, truth.quaternion_wxyz)
-            for sample in self.mocap.pop_ready(t):
-                self._put(self._mocap_pub, sample, "mocap_published")
-                self._mocap_newest_stamp = sample["stamp"]
+        self._publish_mocap(t)
         now = time.monotonic()
         self._busy_s += now - work_start
         if now - self._load_window_start >= 1.0:
@@ -298,75 +426,15 @@ class SimServer:
             self._busy_s = 0.0
             self._load_window_start = now
 
-    def _on_clock_ack(self, sample) -> None:
-        try:
-            obj = decode_json_object(sample.payload.to_bytes(), self.keys.clock_ack("*"))
-            t = finite_float(obj, "sim_time_s", str(sample.key_expr))
-        except PayloadError:
+    def _publish_mocap(self, t: float) -> None:
+        if self._mocap_pub is None:
             return
-        of = obj.get("of")
-        peer = str(sample.key_expr).rsplit("/", 1)[-1]
-        with self._acks_lock:
-            self._acks[peer] = (t, time.monotonic(), of if isinstance(of, str) and of != peer else None)
-
-    def lockstep_peers(self) -> dict[str, float]:
-        """The peers the simulation waits for now (acked within the peer timeout): name -> the sim
-        time they have processed. A peer that stops acknowledging is left behind, so a killed
-        companion never freezes the simulation (its failsafe tests need it to go on)."""
-        return {p: t for p, (t, _) in self._live_acks().items()}
-
-    def _live_acks(self) -> dict[str, tuple[float, str | None]]:
-        now = time.monotonic()
-        timeout = self.config.lockstep_peer_timeout_s
-        with self._acks_lock:
-            return {p: (t, of) for p, (t, wall, of) in self._acks.items() if now - wall <= timeout}
-
-    def _peers_behind(self, t: float) -> str | None:
-        """A live peer that has not yet processed ``t`` (None: none). A peer acking ``of`` a producer is
-        waited for only up to what that producer has published (its newest mocap stamp, or that
-        peer's own ack), so a mocap blackout or an arm emulator slower than the lead never holds
-        the simulation, nor makes the consumer look silent."""
-        acks = self._live_acks()
-        for name, (t_peer, of) in acks.items():
-            need = t
-            if of == ACK_OF_MOCAP:
-                need = min(need, self._mocap_newest_stamp)
-            elif of is not None:
-                producer = acks.get(of)
-                need = min(need, producer[0]) if producer is not None else -math.inf
-            if t_peer < need:
-                return name
-        return None
-
-    def wait_for_peers(self, t: float) -> None:
-        """Lockstep: block (answering MAVLink) until every live peer has processed sim time
-        ``t - lockstep_lead_s``; then re-anchor the pacer, so the simulation goes on at its speed
-        from where it waited instead of racing to catch up."""
-        lead = self.config.lockstep_lead_s
-        socks = self.mavlink.sockets()
-        waited = None
-        w0 = time.monotonic()
-        next_keepalive = w0 + LOCKSTEP_KEEPALIVE_S
-        while not self._stop.is_set():
-            behind = self._peers_behind(t - lead)
-            if behind is None:
-                break
-            waited = behind
-            now = time.monotonic()
-            if now >= next_keepalive and self._clock_pub is not None:
-                # held for a while: say so (the clock at t again, "held"), so the peers know the
-                # simulator is alive (companion.link: a stopped sim clock means a dead simulator)
-                self._put(self._clock_pub, self.clock.held_sample(t), "clock_published")
-                next_keepalive = now + LOCKSTEP_KEEPALIVE_S
-            ready, _, _ = select.select(socks, [], [], 0.001)
-            if ready:
-                self.mavlink.poll()
-        if waited is not None:
-            w = time.monotonic() - w0
-            self.lockstep_wait_s += w
-            if w > self.lockstep_longest_wait_s:
-                self.lockstep_longest_wait_s, self.lockstep_longest_wait_peer = w, waited
-            self.pacer.start(t)
+        if self.mocap.capture_due(t):
+            truth = self.vehicle.truth()
+            self.mocap.capture(t, truth.position_ned, truth.quaternion_wxyz)
+        for sample in self.mocap.pop_ready(t):
+            self._put(self._mocap_pub, sample, "mocap_published")
+            self._mocap_seq = int(sample["seq"])
 
     def wait_until_due(self, t: float) -> None:
         """Block until sim time ``t`` is due on the wall clock, answering MAVLink meanwhile."""
@@ -381,18 +449,32 @@ class SimServer:
     _wait_until_due = wait_until_due  # the name benchmarks/sim_speed.py uses
 
     def run(self, duration_s: float | None = None) -> None:
-        """Run until :meth:`request_stop` (or ``duration_s`` / config.duration_s of sim time)."""
+        """Run until :meth:`request_stop` (or ``duration_s`` / config.duration_s of sim time).
+
+        Lockstep: raises :class:`LockstepStartTimeout` when an expected peer
+        (``config.lockstep_peers``) does not acknowledge sim time 0 in time."""
         limit = duration_s if duration_s is not None else self.config.duration_s
         t_end = None if limit is None else float(self.vehicle.time_s) + limit
+        if self._run_wall0 is None:
+            self._run_wall0 = time.monotonic()
+            self._run_sim0 = float(self.vehicle.time_s)
+        self._run_wall_end = None
         self.pacer.start(float(self.vehicle.time_s))
+        try:
+            if self.config.lockstep:
+                self._run_lockstep(t_end)
+            else:
+                self._run_free(t_end)
+        finally:
+            self._run_wall_end = time.monotonic()
+
+    def _run_free(self, t_end: float | None) -> None:
         loops = self.chunk_loops if self.pacer.speed is not None else 1
         stop = self._stop
         while not stop.is_set():
             t = float(self.vehicle.time_s)
             if t_end is not None and t >= t_end - 1e-9:
                 break
-            if self.config.lockstep:
-                self.wait_for_peers(t)
             if self.pacer.speed is not None:
                 self.wait_until_due(t)
                 if stop.is_set():
@@ -405,6 +487,230 @@ class SimServer:
                     break
                 self.step_chunk()
 
+    # ------------------------------------------------------------------ lockstep
+    def _run_lockstep(self, t_end: float | None) -> None:
+        """Tick after tick (arms.lockstep): barrier at tick t (acks, the frames and arm states
+        they name), pacing, the physics from t to t + period in ``loop_period_s`` steps (no input
+        is taken between them), then the tick t + period is published."""
+        period = self.config.clock_period_s
+        stop = self._stop
+        if self._tick_k is None:
+            t0 = float(self.vehicle.time_s)
+            k0 = int(round(t0 / period))
+            if abs(t0 - tick_time(k0, period)) > 1e-6:
+                raise ValueError(f"lockstep: the vehicle's time {t0} s is not on a tick of {period} s")
+            self.mavlink.update()  # the telemetry due at the first tick, before it
+            self._publish_tick(k0)
+        while not stop.is_set():
+            k = self._tick_k
+            assert k is not None
+            t = tick_time(k, period)
+            if t_end is not None and t >= t_end - 1e-9:
+                break
+            self._barrier(k, t)
+            if stop.is_set():
+                break
+            if self.pacer.speed is not None:
+                if self.pacer.wait_time(t) < 0:
+                    self.pacer.start(t)  # late (held by a peer): --speed is an upper bound
+                self.wait_until_due(t)
+                if stop.is_set():
+                    break
+                self.pacer.record_start(t)
+            for _ in range(self._loops_per_tick):
+                self._lockstep_step()
+            self._publish_tick(k + 1)
+
+    def _lockstep_step(self) -> None:
+        """One ``loop_period_s`` of physics, the telemetry and mocap due (no MAVLink or arm
+        state taken: they act from the tick barriers only, whatever their arrival timing)."""
+        self.vehicle.step(self._steps_per_loop)
+        self.mavlink.update()
+        self._publish_mocap(float(self.vehicle.time_s))
+
+    def _publish_tick(self, k: int) -> None:
+        """Publish the clock sample of tick ``k`` (after everything due up to it)."""
+        self._tick_k = k
+        self._tick_args = {
+            "seq": k, "speed": self.clock.speed, "mavlink_seq": self.mavlink.last_sent_seq(),
+            "mocap_seq": self._mocap_seq, "acks": dict(self._released_acks),
+        }
+        self.lockstep_counters["ticks"] += 1
+        if self._clock_pub is not None:
+            t = tick_time(k, self.config.clock_period_s)
+            self._put(self._clock_pub, encode_clock_sample(t, **self._tick_args), "clock_published")
+
+    def _publish_held(self, t: float) -> None:
+        if self._clock_pub is not None:
+            self._put(self._clock_pub, encode_clock_sample(t, held=True, **self._tick_args),
+                      "clock_published")
+            self.lockstep_counters["held_published"] += 1
+
+    def _wake(self) -> None:
+        try:
+            self._wake_w.send(b"\0")
+        except OSError:  # full (the loop will wake anyway) or closed
+            pass
+
+    def _on_clock_ack(self, sample) -> None:
+        peer = str(sample.key_expr).rsplit("/", 1)[-1]
+        try:
+            ack = decode_turn_ack(sample.payload.to_bytes(), str(sample.key_expr))
+        except Exception:  # PayloadError, or anything else: never kill Zenoh's thread
+            with self._acks_lock:
+                self.lockstep_counters["acks_malformed"] += 1
+            return
+        with self._acks_lock:
+            p = self._peers.setdefault(peer, _Peer())
+            p.ack, p.ack_wall, p.acks = ack, time.monotonic(), p.acks + 1
+        self._wake()
+
+    def _on_liveliness(self, sample) -> None:
+        peer = str(sample.key_expr).rsplit("/", 1)[-1]
+        alive = sample.kind == zenoh.SampleKind.PUT
+        with self._acks_lock:
+            p = self._peers.setdefault(peer, _Peer())
+            if not alive and p.token and p.live():
+                self.lockstep_counters["peers_left_behind"] += 1
+            if not alive:
+                p.left_at = p.acks  # left behind at once; rejoins with its next ack
+            p.token = alive
+        self._wake()
+
+    def live_peers(self) -> dict[str, float]:
+        """The lockstep peers waited for now (liveliness token alive, acked, not left behind):
+        name -> the sim time of their last ack."""
+        with self._acks_lock:
+            return {n: p.ack.sim_time_s for n, p in self._peers.items()
+                    if p.live() and p.ack is not None}
+
+    def _barrier(self, k: int, t: float) -> None:
+        """Hold at tick ``t`` until every live peer has acknowledged it and what the acks name
+        has arrived (the MAVLink frame, within MAVLINK_GRACE_S; the arm states), and, before the
+        first step, until every expected peer has acknowledged tick 0; answer MAVLink and
+        re-publish the tick (``held``) every LOCKSTEP_KEEPALIVE_S meanwhile. Then apply the arm
+        states drained."""
+        cfg = self.config
+        w0 = time.monotonic()
+        next_keepalive = w0 + LOCKSTEP_KEEPALIVE_S
+        start = not self._lockstep_started and bool(cfg.lockstep_peers)
+        start_deadline = w0 + cfg.lockstep_start_timeout_s if start else math.inf
+        examined: dict[str, tuple[int, str]] = {}  # peer -> (its acks count, "ok"|"wait"|"skip")
+        socks = [*self.mavlink.sockets(), self._wake_r]
+        waited_for = ""
+        while not self._stop.is_set():
+            self.mavlink.poll()
+            if self._arm_channels:
+                self._receive_arm_states()
+            now = time.monotonic()
+            blocker, wake_at, poll_soon, acks = self._barrier_check(t, w0, now, examined)
+            if start:
+                missing = self._missing_start_peers()
+                if missing:
+                    if now >= start_deadline:
+                        raise LockstepStartTimeout(missing, cfg.lockstep_start_timeout_s,
+                                                   cfg.namespace)
+                    blocker = blocker or missing[0]
+                    wake_at = min(wake_at, start_deadline)
+            if blocker is None:
+                break
+            waited_for = blocker
+            if now >= next_keepalive:
+                self._publish_held(t)  # held: the simulator is alive (same tick, "held")
+                next_keepalive = now + LOCKSTEP_KEEPALIVE_S
+            timeout = min(wake_at, next_keepalive) - now
+            timeout = min(max(timeout, 0.0), 0.001 if poll_soon else 0.05)
+            try:
+                ready, _, _ = select.select(socks, [], [], timeout)
+            except (OSError, ValueError):  # closing
+                return
+            if self._wake_r in ready:
+                try:
+                    while self._wake_r.recv(4096):
+                        pass
+                except (BlockingIOError, InterruptedError, OSError):
+                    pass
+        else:
+            return
+        self._lockstep_started = True
+        self._released_acks = acks
+        if waited_for:
+            w = time.monotonic() - w0
+            self.lockstep_wait_s += w
+            if w > self.lockstep_longest_wait_s:
+                self.lockstep_longest_wait_s, self.lockstep_longest_wait_peer = w, waited_for
+        self._apply_arm_targets()
+
+    def _missing_start_peers(self) -> list[str]:
+        with self._acks_lock:
+            return [n for n in self.config.lockstep_peers
+                    if (p := self._peers.get(n)) is None or p.ack is None
+                    or p.ack.sim_time_s < -1e-9]
+
+    def _barrier_check(self, t: float, w0: float, now: float,
+                       examined: dict[str, tuple[int, str]]
+                       ) -> tuple[str | None, float, bool, dict[str, TurnAck]]:
+        """(a peer that holds tick ``t`` or None, the wall time to look again at the latest,
+        whether to poll soon (an arm state is awaited), the acks of the live peers)."""
+        timeout = self.config.lockstep_peer_timeout_s
+        blocker: str | None = None
+        wake_at = math.inf
+        poll_soon = False
+        acks: dict[str, TurnAck] = {}
+        with self._acks_lock:
+            live = [(n, p) for n, p in sorted(self._peers.items()) if p.live()]
+            for name, p in live:
+                if p.left_at is not None:
+                    p.left_at = None  # acked again since it was left behind: it rejoins
+                ack = p.ack
+                assert ack is not None
+                overdue_at = max(p.ack_wall, w0) + timeout
+                if ack.sim_time_s < t - 1e-9 or not self._arm_states_in(name, ack):
+                    if now >= overdue_at:  # the backstop: a hung peer is left behind
+                        p.left_at = p.acks
+                        self.lockstep_counters["peers_left_behind"] += 1
+                        continue
+                    if blocker is None:
+                        blocker = name
+                    wake_at = min(wake_at, overdue_at)
+                    poll_soon = poll_soon or ack.sim_time_s >= t - 1e-9  # an arm state awaited
+                    continue
+                acks[name] = ack
+                if ack.mavlink is None:
+                    continue
+                sender, seq = (ack.mavlink[0], ack.mavlink[1]), ack.mavlink[2]
+                reached = seq8_reached(self.mavlink.rx_seq.get(sender), seq)
+                seen = examined.get(name)
+                if seen is None or seen[0] != p.acks:  # the moment this ack is examined
+                    if sender in self._mav_out_of_sync:
+                        mode = "ok" if reached else "skip"
+                        if reached:
+                            self._mav_out_of_sync.discard(sender)  # back in sync
+                    else:
+                        mode = "ok" if reached else "wait"
+                    examined[name] = (p.acks, mode)
+                else:
+                    mode = seen[1]
+                if mode != "wait" or reached:
+                    continue
+                grace_end = p.ack_wall + MAVLINK_GRACE_S
+                if now >= grace_end:  # the frame was lost: stop waiting for this sender
+                    self.lockstep_counters["mavlink_grace_expired"] += 1
+                    self._mav_out_of_sync.add(sender)
+                    examined[name] = (p.acks, "skip")
+                    continue
+                if blocker is None:
+                    blocker = name
+                wake_at = min(wake_at, grace_end)
+        return blocker, wake_at, poll_soon, acks
+
+    def _arm_states_in(self, peer: str, ack: TurnAck) -> bool:
+        """The arm emulator's ack: every state it names has been drained."""
+        if peer != ARMS_EMULATOR_PEER:
+            return True
+        return all(self._arm_seq.get(side, -1) >= n for side, n in ack.arm_state_seq.items())
+
+    # ------------------------------------------------------------------ stats
     def stats(self) -> dict[str, Any]:
         """Counters of the whole process (MAVLink receive/transmit, arms, mocap, pacing)."""
         out: dict[str, Any] = dict(self.mavlink.stats)
@@ -414,10 +720,20 @@ class SimServer:
         out["mocap.dropped"] = self.mocap.dropped
         out["mocap.blacked_out"] = self.mocap.blacked_out
         out["pacer.reanchors"] = self.pacer.reanchors
+        sim_t = float(self.vehicle.time_s)
+        wall = 0.0
+        if self._run_wall0 is not None:
+            end = self._run_wall_end if self._run_wall_end is not None else time.monotonic()
+            wall = end - self._run_wall0
+        out["sim_time_s"] = round(sim_t, 6)
+        out["wall_time_s"] = round(wall, 3)
+        out["achieved_speed"] = round((sim_t - self._run_sim0) / wall, 3) if wall > 0 else 0.0
         if self.config.lockstep:
             out["lockstep.wait_s"] = round(self.lockstep_wait_s, 3)
             out["lockstep.longest_wait_s"] = round(self.lockstep_longest_wait_s, 3)
             out["lockstep.longest_wait_peer"] = self.lockstep_longest_wait_peer
+            with self._acks_lock:
+                out.update({f"lockstep.{k}": v for k, v in self.lockstep_counters.items()})
         return out
 
     def close(self) -> None:
@@ -438,3 +754,6 @@ class SimServer:
             except Exception:
                 pass
             self._session = None
+        for sock in (getattr(self, "_wake_r", None), getattr(self, "_wake_w", None)):
+            if sock is not None:
+                sock.close()
