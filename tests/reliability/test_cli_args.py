@@ -36,7 +36,7 @@ def C(*argv: str, expect: tuple[str, ...]) -> Case:
     return Case(tuple(argv), expect)
 
 
-SPEED_SIM = ("--speed", "0 < K <= 1000")
+SPEED_SIM = ("--speed", "max or a number 0 < K <= 1000")
 SPEED_COMPANION = ("--speed", "(0, 100]")
 URL_FORMS = ("Allowed forms: udpin://HOST:PORT",)
 ENDPOINT_PORT = ("port 0..65535",)
@@ -44,13 +44,15 @@ NAMESPACE = ("--namespace", "letters, digits, '_' or '-'")
 
 CASES = [
     # vehicle-sim: speed, ports, rates, hosts, endpoints, namespace
-    *(C("vehicle-sim", "--speed", v, expect=SPEED_SIM) for v in ("0", "nan", "1e9")),
-    C("vehicle-sim", "--speed", "abc", expect=("Invalid value for '--speed'", "valid number")),
+    *(C("vehicle-sim", "--speed", v, expect=SPEED_SIM) for v in ("0", "nan", "1e9", "abc", "fast")),
     C("vehicle-sim", "--api-remote-port", "0", expect=("--api-remote-port", "1..65535")),
     C("vehicle-sim", "--api-local-port", "70000", expect=("--api-local-port", "0..65535")),
     C("vehicle-sim", "--gcs-local-port", "abc", expect=("Invalid value for '--gcs-local-port'", "valid integer")),
     C("vehicle-sim", "--mocap-rate-hz", "nan", expect=("--mocap-rate-hz", "0 < rate <= 1000 Hz")),
-    C("vehicle-sim", "--lockstep-peer-timeout-s", "0", expect=("--lockstep-peer-timeout-s", "0.05..60 s")),
+    C("vehicle-sim", "--lockstep-peer-timeout-s", "0", expect=("--lockstep-peer-timeout-s", "0.05..600 s")),
+    C("vehicle-sim", "--lockstep-start-timeout-s", "nan", expect=("--lockstep-start-timeout-s", "0.1..86400 s")),
+    *(C("vehicle-sim", "--lockstep-peers", v, expect=("--lockstep-peers", "letters, digits, '-' or '_'"))
+      for v in ("bad name", "companion,", "a/b")),
     C("vehicle-sim", "--bind-host", "300.1.1.1", expect=("--bind-host", "IPv4 address")),
     C("vehicle-sim", "--zenoh-connect", "tcp/127.0.0.1:70000", expect=("--zenoh-connect", *ENDPOINT_PORT)),
     C("vehicle-sim", "--namespace", "a b", expect=NAMESPACE),

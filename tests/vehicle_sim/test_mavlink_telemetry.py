@@ -44,7 +44,7 @@ def test_projection_is_azimuthal_equidistant(north_m, east_m, down_m):
     if r > 1.0:
         err = (_bearing_rad(lat0, lon0, lat, lon) - math.atan2(east_m, north_m) + math.pi) % (
             2 * math.pi) - math.pi
-        assert abs(err) < 1e-9
+        assert abs(err) * r < 1e-8  # cross-track error [m]: 1e-9 rad was below float precision near 1 m
     np.testing.assert_allclose(alt, alt0 - down_m, atol=1e-9)
 
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -28,18 +29,20 @@ OPTIONS = [
     "--no-zenoh", "--bind-host", "--api-local-port", "--api-remote-host", "--api-remote-port",
     "--gcs-local-port", "--gcs-remote-host", "--gcs-remote-port", "--no-gcs-link",
     "--mocap-rate-hz", "--mocap-noise-m", "--mocap-noise-rad", "--mocap-latency-s",
-    "--mocap-dropout-prob", "--mocap-blackout", "--duration-s",
+    "--mocap-dropout-prob", "--mocap-blackout", "--duration-s", "--lockstep", "--lockstep-peers",
+    "--lockstep-start-timeout-s", "--lockstep-peer-timeout-s",
 ]
 
 
-def _cli(*args: str, timeout_s: float = 60.0) -> subprocess.CompletedProcess:
+def _cli(*args: str, timeout_s: float = 60.0, env: dict | None = None) -> subprocess.CompletedProcess:
     code = "from vehicle_sim.cli import main; main()"
     return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True,
-                          timeout=timeout_s)
+                          timeout=timeout_s, env=env)
 
 
 def test_help_lists_every_option():
-    result = _cli("--help")
+    # wide enough that the help does not cut the longest option names
+    result = _cli("--help", env={**os.environ, "COLUMNS": "250", "NO_COLOR": "1", "TERM": "dumb"})
     assert result.returncode == 0, result.stderr
     for option in OPTIONS:
         assert option in result.stdout, option
