@@ -269,7 +269,9 @@ class ArmEmulator:
         self._loop_wake_wall = math.inf
         self._loop_period = 1.0 / config.rate_hz
         self._publishers = {
-            side: session.declare_publisher(self.keys.arm_state(side), express=True) for side in ARM_SIDES
+            side: session.declare_publisher(self.keys.arm_state(side), express=True,
+                                            congestion_control=zenoh.CongestionControl.BLOCK)
+            for side in ARM_SIDES
         }
         # one subscriber for both arms' commands: Zenoh runs each subscriber's callbacks on a Python
         # thread of its own, and the companion sends both arms' commands back to back, so one
@@ -279,7 +281,11 @@ class ArmEmulator:
         ]
         self._subscribers.append(session.declare_subscriber(self.keys.clock, self._on_clock))
         self._queryable = session.declare_queryable(self.keys.arms_info, self._on_info_query)
-        self._ack_pub = session.declare_publisher(self.keys.clock_ack(ARMS_EMULATOR_PEER), express=True)
+        # BLOCK, not Zenoh's default DROP: a lockstep ack or state dropped under a burst would hold
+        # the simulator until its peer timeout (seen: 10 s stalls at --speed max)
+        self._ack_pub = session.declare_publisher(self.keys.clock_ack(ARMS_EMULATOR_PEER), express=True,
+                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+        self._last_ack: tuple[float, bytes] | None = None  # re-sent when the tick is held
         # last: a peer that sees the token also knows every declaration above
         self._token = session.liveliness().declare_token(liveliness_key(config.namespace, ARMS_EMULATOR_PEER))
 
@@ -336,6 +342,13 @@ class ArmEmulator:
         if last is not None and t <= last:
             if t >= last - self._clock.restart_jump_s:
                 self.lockstep_repeated_ticks += 1  # a held sample, or a stale one
+                if tick.held and self._last_ack is not None and abs(self._last_ack[0] - t) < 1e-9:
+                    # the simulator still holds the tick we acked: say it again (an ack can be
+                    # lost on the way; the simulator takes a repeated ack as the same ack)
+                    try:
+                        self._ack_pub.put(self._last_ack[1])
+                    except Exception:  # noqa: BLE001 - the session closing
+                        self.ack_errors += 1
                 return
             self._ticks.clear()  # the simulator restarted from an earlier time
         self._last_tick_t = t
@@ -692,6 +705,8 @@ class ArmEmulator:
             self.lockstep_ticks += 1
         for side, payload in payloads:
             self._publishers[side].put(payload)
+        with self._lock:
+            self._last_ack = (t, ack)
         try:
             self._ack_pub.put(ack)  # after the states: the simulator waits for what it names
         except Exception:  # noqa: BLE001 - the session closing; never stop the loop for it

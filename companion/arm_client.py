@@ -135,7 +135,10 @@ class ArmClient:
             self._declared.append(session.declare_subscriber(self.keys.clock, self._on_clock))
         self.clock = clock
         self._publishers = {
-            side: session.declare_publisher(self.keys.arm_command(side), express=True) for side in ARM_SIDES
+            # BLOCK, not Zenoh's default DROP: in lockstep the emulator waits for every command
+            side: session.declare_publisher(self.keys.arm_command(side), express=True,
+                                            congestion_control=zenoh.CongestionControl.BLOCK)
+            for side in ARM_SIDES
         }
         #: pumped: states wait in a queue until the control loop's :meth:`pump` takes them on its
         #: own thread, at its tick (what the loop sees then never depends on thread timing)

@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import pytest
 
-from companion.control.flight import OFFBOARD_PAUSE_S, Action, FlightPolicy, Resume, left_offboard_by_our_pause
+from companion.control.flight import (
+    OFFBOARD_PAUSE_S,
+    Action,
+    FlightPolicy,
+    Resume,
+    left_offboard_by_our_pause,
+)
 from companion.control.supervisor import Failsafe, Health
 
 DT = 0.01

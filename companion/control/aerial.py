@@ -418,9 +418,26 @@ class AerialRunner:
                 return tick.sim_time_s + self.dt
             self._end_tick()  # a tick between two control steps (control period > clock period)
 
+    def _join_lockstep(self) -> bool:
+        """A lockstep simulator's clock appeared after the loop started (the simulator came up
+        later than the companion): from now on take its ticks. True when it switched."""
+        if self.lockstep or not self.bus_clock.lockstep:
+            return False
+        self.lockstep = True
+        self._event("the simulator runs in lockstep: the loop now takes its ticks")
+        self.ticks.announce()
+        tick = self.ticks.next_tick(None)
+        if tick is not None:
+            self.clock.rebase(tick.sim_time_s)
+            self._tick_t = tick.sim_time_s
+            self._pump(tick)
+        return True
+
     def _tick(self, next_t: float) -> float:
         """End this tick and take the next control tick; count deadline misses (timer ticks)."""
         self._end_tick()
+        if self._join_lockstep():
+            return self._now() + self.dt
         if self.lockstep:
             return self._lockstep_tick(next_t)
         now = self.bus_clock.now()
@@ -437,7 +454,7 @@ class AerialRunner:
         """Like :meth:`_tick`, but (timer ticks) run as soon as a fresh mocap sample arrives within
         half a period of the tick, so the setpoint leaves right after the sample it is built from.
         In lockstep every tick is taken at its time: the same as :meth:`_tick`."""
-        if self.lockstep:
+        if self.lockstep or self.bus_clock.lockstep:
             return self._tick(next_t)
         self._end_tick()
         now = self.bus_clock.now()
@@ -729,6 +746,7 @@ class AerialRunner:
         steps = self.recorder.step if self.recorder else 0
         t_end = self._now() if getattr(self, "clock", None) else 0.0
         if getattr(self, "log", None) is not None:
+            self._event(f"inputs: {self._input_stats()}")
             self.log.close(success=success, reason=reason, steps=steps, t=t_end)
         self._close()
         rec = self.recorder
@@ -747,6 +765,13 @@ class AerialRunner:
             deadline_misses=self.deadline_misses,
             extra={"final_active": sorted(rec.active) if rec else []},
         )
+
+    def _input_stats(self) -> str:
+        """How the loop's inputs went: waits for announced data that gave up (lockstep)."""
+        conn = self.link.connection
+        return (f"lockstep {'on' if self.lockstep else 'off'}; MAVLink frames received {conn.stats().messages_received}, "
+                f"waits for an announced frame expired {conn.sync_grace_expired}; mocap samples {self.mocap.received}, "
+                f"waits expired {self.mocap.pump_waits_expired}; arm-state waits expired {self.arms.pump_waits_expired}")
 
     def _try_land(self) -> None:
         """On the way out (an abort, Ctrl-C in flight): ask for AUTO.LAND and give the answer up

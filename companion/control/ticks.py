@@ -63,6 +63,11 @@ class TickClock:
         if t > self._t:
             self._t = t
 
+    def rebase(self, t: float) -> None:
+        """Jump to ``t`` even backwards: the clock changed source (a simulator's clock appeared
+        after the loop started on the wall clock)."""
+        self._t = t
+
     @property
     def is_sim(self) -> bool:
         return self.bus.is_sim
@@ -111,7 +116,11 @@ class LockstepTicks:
         self.malformed = 0
         self.last_taken: float | None = None
         self._sub = session.declare_subscriber(keys.clock, self._on_clock)
-        self._ack_pub = session.declare_publisher(keys.clock_ack(peer), express=True)
+        # BLOCK, not Zenoh's default DROP: a dropped ack would hold the simulator until its peer
+        # timeout; and a held tick we have acked is acked again (see _on_clock)
+        self._ack_pub = session.declare_publisher(keys.clock_ack(peer), express=True,
+                                                  congestion_control=zenoh.CongestionControl.BLOCK)
+        self._last_ack: tuple[float, bytes] | None = None
         self._token: Any = None
         self._session = session
 
@@ -131,8 +140,12 @@ class LockstepTicks:
             return
         with self._cv:
             self._last_sample_wall = time.monotonic()
+            last_ack = self._last_ack
             if tick is not None:
-                self._ticks.append(tick)
+                if tick.held and last_ack is not None and abs(last_ack[0] - tick.sim_time_s) < 1e-9:
+                    self._put(last_ack[1])  # the simulator still holds the tick we acked: again
+                else:
+                    self._ticks.append(tick)
             self._cv.notify_all()
 
     @property
@@ -156,8 +169,14 @@ class LockstepTicks:
 
     def ack(self, t: float, *, mavlink: tuple[int, int, int] | None, arm_command_seq: dict[str, int]) -> None:
         """Tick ``t`` done: what was sent in it (the simulator waits for it)."""
+        payload = encode_turn_ack(TurnAck(t, mavlink, dict(arm_command_seq)))
+        with self._cv:
+            self._last_ack = (t, payload)
+        self._put(payload)
+
+    def _put(self, payload: bytes) -> None:
         try:
-            self._ack_pub.put(encode_turn_ack(TurnAck(t, mavlink, dict(arm_command_seq))))
+            self._ack_pub.put(payload)
         except Exception:  # noqa: BLE001 - a session closing; the simulator's peer timeout copes
             pass
 
