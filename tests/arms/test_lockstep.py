@@ -158,9 +158,14 @@ def test_one_ack_per_tick_naming_the_states_stamped_at_it(lockstep, rate_hz):
             h.tick(t, held=True)  # the simulator's "still alive" repeat: not a tick
         h.wait_acks(k)
     h.tick(ticks[-1], held=True)
-    states, acks = h.received()
-    acks = [decode_turn_ack(a) for a in acks]
-    assert [a.sim_time_s for a in acks] == ticks  # one ack per tick, none for a repeat
+    _wait(lambda: h.emu.stats()["lockstep_repeated_ticks"] == n // 4 + 1, what="the last repeat")
+    states, raw = h.received()
+    # one ack per tick; a held repeat of the tick just acked is acked again, byte for byte (an
+    # ack lost on the way must not hold the simulator)
+    first = [a for i, a in enumerate(raw) if i == 0 or a != raw[i - 1]]
+    assert len(raw) - len(first) <= n // 4 + 1  # a repeat that came before the ack: none
+    acks = [decode_turn_ack(a) for a in first]
+    assert [a.sim_time_s for a in acks] == ticks
     assert all(a.mavlink is None and not a.arm_command_seq for a in acks)
     # states on the rate grid of sim time (100 Hz: at every 10 ms tick), stamped exactly at a tick
     grid = [t for i, t in enumerate(ticks) if i == 0 or math.floor(t * rate_hz + 1e-6) > math.floor(ticks[i - 1] * rate_hz + 1e-6)]
@@ -282,6 +287,10 @@ def _drive(h: Lockstep, plan, rng: random.Random | None) -> None:
         worker.join(10)
 
 
+def _distinct(acks: list[bytes]) -> list[bytes]:
+    return [a for i, a in enumerate(acks) if i == 0 or a != acks[i - 1]]
+
+
 def test_a_lockstep_run_is_reproducible_byte_for_byte(lockstep):
     plan = _script(60)
     config = dict(lockstep=True, drop_fraction=0.2, seed=11,
@@ -294,8 +303,10 @@ def test_a_lockstep_run_is_reproducible_byte_for_byte(lockstep):
     jittery_states, jittery_acks = jittery.received()
 
     assert jittery_states == calm_states
-    assert jittery_acks == calm_acks
-    assert len(calm_acks) == 60
+    # a held repeat of a tick already acked is acked again (byte for byte); how many repeats
+    # fall after the ack depends on timing, the acks themselves do not
+    assert _distinct(jittery_acks) == _distinct(calm_acks)
+    assert len(_distinct(calm_acks)) == 60
     for h in (calm, jittery):
         stats = h.emu.stats()
         assert stats["lockstep_command_waits_expired"] == 0
