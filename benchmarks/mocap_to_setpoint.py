@@ -39,7 +39,9 @@ def main() -> int:
         log_path = Path(tmp) / "latency.mcap"
         exe = Path(sys.executable).with_name("companion")
         proc = subprocess.run(
-            [str(exe), "sim", str(args.mission), "--speed", str(args.speed), "--log", str(log_path), "--no-live"],
+            # real time, free-running: what a real vehicle sees (in lockstep every step runs at its tick)
+            [str(exe), "sim", str(args.mission), "--speed", str(args.speed), "--log", str(log_path), "--no-live",
+             "--no-lockstep"],
             capture_output=True, text=True, cwd=REPO,
         )
         if proc.returncode != 0:

@@ -2,7 +2,8 @@
 must finish in under a third of its simulated duration plus the start-up").
 
 Runs ``companion sim MISSION --speed K`` (vehicle-sim and arms-emulator as separate processes on
-loopback, real UDP and Zenoh) ``--runs`` times and, for each run, reads:
+loopback, real UDP and Zenoh; in deterministic lockstep unless ``--no-lockstep``; ``--speed max``,
+the default, as fast as the processes allow) ``--runs`` times and, for each run, reads:
 
 * the outcome (exit code, the result line), the simulated and wall durations from the summary
   (measured by the companion from the start of its run, after the start-up: process starts,
@@ -12,12 +13,15 @@ loopback, real UDP and Zenoh) ``--runs`` times and, for each run, reads:
   0.2 s until each exits) in ms per simulated second: K times that, summed, is the number of
   cores the stack needs at speed K;
 * from the log's ``/timing``: deadline misses, the control rate achieved in execute (Hz of sim
-  time; the mission asks for ``rates.control_hz``), the step's wall time (p50, p99).
+  time; the mission asks for ``rates.control_hz``), the step's wall time (p50, p99), and the wall
+  time per control step of the whole run (wall / steps: what a tick costs the stack);
+* the speed achieved (sim / wall, from the run's start, and over the whole command with start-up).
 
 Prints ONE JSON object (each run, and the medians); exit code 0 when every run succeeded and met
 the criterion.
 
-    .venv/bin/python benchmarks/stack_speed.py [--speed 4] [--runs 3] [--mission missions/aerial_case1.yaml]
+    .venv/bin/python benchmarks/stack_speed.py [--speed max|K] [--runs 3] [--no-lockstep]
+        [--mission missions/aerial_case1.yaml]
 """
 
 from __future__ import annotations
@@ -72,13 +76,14 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-def one_run(mission: Path, speed: float, workdir: Path, k: int, fraction: float) -> dict[str, Any]:
+def one_run(mission: Path, speed: str, workdir: Path, k: int, fraction: float, lockstep: bool = True) -> dict[str, Any]:
     from companion.flightlog import read_log
 
     log_path = workdir / f"run{k}.mcap"
     exe = Path(sys.executable).with_name("companion")
     wall0 = time.monotonic()
-    proc = subprocess.Popen([str(exe), "sim", str(mission), "--speed", str(speed), "--no-live", "--log", str(log_path)],
+    proc = subprocess.Popen([str(exe), "sim", str(mission), "--speed", str(speed), "--no-live", "--log", str(log_path),
+                             "--lockstep" if lockstep else "--no-lockstep"],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
     cpu: dict[str, float] = {}
     while proc.poll() is None:
@@ -89,13 +94,13 @@ def one_run(mission: Path, speed: float, workdir: Path, k: int, fraction: float)
         time.sleep(0.2)
     wall_total = time.monotonic() - wall0
     out = proc.stdout.read() if proc.stdout else ""
-    m = re.search(r"simulated ([\d.]+) s in ([\d.]+) s wall, deadline misses (\d+)", out)
+    m = re.search(r"steps: (\d+), simulated ([\d.]+) s in ([\d.]+) s wall.*deadline misses (\d+)", out)
     result = next((line for line in out.splitlines() if line.startswith("result:")), "")
     run: dict[str, Any] = {"exit_code": proc.returncode, "result": result, "wall_total_s": round(wall_total, 2)}
     if m is None:
         run["output_tail"] = out[-800:]
         return run
-    sim_s, wall_s, misses = float(m.group(1)), float(m.group(2)), int(m.group(3))
+    steps, sim_s, wall_s, misses = int(m.group(1)), float(m.group(2)), float(m.group(3)), int(m.group(4))
     log = read_log(log_path)
     ev = log.topic("/events")
     first_phase = next((t for t, e in zip(ev.times_s, ev.messages, strict=True) if e["name"] == "companion.phase"), 0.0)
@@ -118,7 +123,11 @@ def one_run(mission: Path, speed: float, workdir: Path, k: int, fraction: float)
         "deadline_misses": misses, "control_hz_achieved_in_execute": achieved,
         "step_wall_ms": {"p50": round(float(np.percentile(step_ms, 50)), 2), "p99": round(float(np.percentile(step_ms, 99)), 2)},
         "cpu_ms_per_sim_s": {k2: round(v / sim_s * 1000.0, 1) for k2, v in sorted(cpu.items())},
-        "cores_needed_at_speed": round(sum(cpu.values()) / sim_s * speed, 2),
+        "speed_achieved": round(sim_s / wall_s, 2) if wall_s > 0 else None,
+        "speed_achieved_with_startup": round(sim_s / wall_total, 2) if wall_total > 0 else None,
+        "wall_ms_per_control_step": round(wall_s / steps * 1000.0, 2) if steps else None,
+        "cpu_core_s_per_sim_s": round(sum(cpu.values()) / sim_s, 3),
+        "cores_needed_at_speed": None if speed == "max" else round(sum(cpu.values()) / sim_s * float(speed), 2),
         "failsafes": re.findall(r"failsafes?: ([a-z_, ]+)", result),
     })
     return run
@@ -126,7 +135,9 @@ def one_run(mission: Path, speed: float, workdir: Path, k: int, fraction: float)
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--speed", type=float, default=4.0)
+    ap.add_argument("--speed", default="max", help="'max' or a real-time factor K (in lockstep an upper bound)")
+    ap.add_argument("--no-lockstep", dest="lockstep", action="store_false",
+                    help="free-running simulator paced on the wall clock (default: deterministic lockstep)")
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--mission", type=Path, default=REPO / "missions" / "aerial_case1.yaml")
     ap.add_argument("--workdir", type=Path, default=None, help="keep the logs here")
@@ -136,7 +147,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         workdir = args.workdir or Path(tmp)
         workdir.mkdir(parents=True, exist_ok=True)
-        runs = [one_run(args.mission, args.speed, workdir, k, args.fraction) for k in range(args.runs)]
+        runs = [one_run(args.mission, args.speed, workdir, k, args.fraction, args.lockstep) for k in range(args.runs)]
     ok = [r for r in runs if "sim_s" in r]
     med = {}
     if ok:
@@ -144,7 +155,10 @@ def main() -> int:
             "wall_s": statistics.median(r["wall_s"] for r in ok),
             "sim_s": statistics.median(r["sim_s"] for r in ok),
             "deadline_misses": statistics.median(r["deadline_misses"] for r in ok),
-            "cores_needed_at_speed": statistics.median(r["cores_needed_at_speed"] for r in ok),
+            "speed_achieved": statistics.median(r["speed_achieved"] for r in ok),
+            "speed_achieved_with_startup": statistics.median(r["speed_achieved_with_startup"] for r in ok),
+            "wall_ms_per_control_step": statistics.median(r["wall_ms_per_control_step"] for r in ok),
+            "cpu_core_s_per_sim_s": statistics.median(r["cpu_core_s_per_sim_s"] for r in ok),
             "cpu_ms_per_sim_s": {k: statistics.median(r["cpu_ms_per_sim_s"].get(k, 0.0) for r in ok)
                                  for k in ("companion", "vehicle-sim", "arms-emulator")},
         }
@@ -152,9 +166,11 @@ def main() -> int:
     met = sum(1 for r in ok if r["exit_code"] == 0 and r["criterion_met"])
     print(json.dumps({
         "benchmark": "stack_speed", "mission": str(args.mission.relative_to(REPO) if args.mission.is_relative_to(REPO) else args.mission),
-        "speed": args.speed, "cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2),
+        "speed": args.speed, "lockstep": args.lockstep, "cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2),
         "runs": runs, "succeeded": f"{succeeded}/{len(runs)}", "criterion_met": f"{met}/{len(runs)}", "median": med,
     }))
+    if args.speed == "max":  # no target speed to meet: every run must succeed
+        return 0 if succeeded == len(runs) else 1
     return 0 if met == len(runs) else 1
 
 
