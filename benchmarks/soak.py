@@ -1,8 +1,9 @@
 """Soak: a long simulated flight through the whole stack, checked for lost messages and memory
 growth (issue 7, "Nothing lost"). Prints ONE JSON object.
 
-It starts the three real processes on free loopback ports (arms-emulator, vehicle-sim at
-``--speed K``, and ``companion run`` on ``missions/soak.yaml``: take-off, then the left end
+It starts the three real processes on free loopback ports (arms-emulator, vehicle-sim, and
+``companion run``, in deterministic lockstep by default: ``--speed max`` runs as fast as they allow,
+``--speed K`` is an upper bound; ``--no-lockstep`` paces the simulator on the wall clock at K) on ``missions/soak.yaml``: take-off, then the left end
 effector circling under the joint-limit safety tasks), samples the companion's resident memory
 (VmRSS from /proc/PID/status) every ``--rss-interval-s`` of wall time, follows the sim clock on
 Zenoh, and stops the flight with SIGINT (the operator's Ctrl-C) once ``--sim-minutes`` of sim
@@ -24,8 +25,8 @@ time have passed since the companion started. Then it reads the flight log:
 Exit code 0 when the flight lasted the requested sim time (nothing landed it early), there are no
 gaps and the growth is under the limit (``"ok"``), 1 otherwise.
 
-    .venv/bin/python benchmarks/soak.py [--speed 10] [--sim-minutes 30] [--mission missions/soak.yaml]
-        [--sim-arg=--lockstep]   # the simulator waits for its peers: --speed becomes an upper bound
+    .venv/bin/python benchmarks/soak.py [--speed max|K] [--no-lockstep] [--sim-minutes 30]
+        [--mission missions/soak.yaml]
 """
 
 from __future__ import annotations
@@ -133,7 +134,7 @@ def _stats(a: list[float] | np.ndarray) -> dict[str, float | None]:
 def run_soak(
     *,
     mission: Path,
-    speed: float,
+    speed: float | str,
     sim_s: float,
     workdir: Path,
     rss_interval_s: float = 1.0,
@@ -142,6 +143,7 @@ def run_soak(
     seed: int = 0,
     sim_args: tuple[str, ...] = (),
     arms_args: tuple[str, ...] = (),
+    lockstep: bool = True,
 ) -> dict[str, Any]:
     """Fly ``mission`` for ``sim_s`` seconds of sim time at ``speed``; returns the figures."""
     ns = f"soak{uuid.uuid4().hex[:8]}"
@@ -150,10 +152,12 @@ def run_soak(
     log_path = workdir / "soak.mcap"
     log_path.unlink(missing_ok=True)  # its appearance marks the companion's start
     arms = ManagedProcess("arms-emulator", console_script("arms-emulator") + [
-        "--zenoh-listen", endpoint, "--namespace", ns, *arms_args], workdir / "arms-emulator.log")
+        "--zenoh-listen", endpoint, "--namespace", ns, *(["--lockstep"] if lockstep else []), *arms_args],
+        workdir / "arms-emulator.log")
     sim = ManagedProcess("vehicle-sim", console_script("vehicle-sim") + [
         "--speed", str(speed), "--seed", str(seed), "--namespace", ns, "--zenoh-connect", endpoint,
-        "--api-local-port", str(api_local), "--api-remote-port", str(api_remote), "--no-gcs-link", *sim_args],
+        "--api-local-port", str(api_local), "--api-remote-port", str(api_remote), "--no-gcs-link",
+        *(["--lockstep", "--lockstep-peers", "companion,arms-emulator"] if lockstep else []), *sim_args],
         workdir / "vehicle-sim.log")
     companion = ManagedProcess("companion", console_script("companion") + [
         "run", str(mission), "--mavlink", f"udpin://127.0.0.1:{api_remote}", "--zenoh-connect", endpoint,
@@ -175,16 +179,22 @@ def run_soak(
     try:
         arms.start()
         sim.start()
-        t_wait = time.monotonic() + 60
-        while not clock.is_sim and time.monotonic() < t_wait:
-            time.sleep(0.05)
-        if not clock.is_sim:
-            raise RuntimeError(f"no sim clock on {endpoint} within 60 s; vehicle-sim said:\n{sim.tail()}")
-        companion.start()
+
+        def wait_clock() -> None:
+            t_wait = time.monotonic() + 60
+            while not clock.is_sim and time.monotonic() < t_wait:
+                time.sleep(0.05)
+            if not clock.is_sim:
+                raise RuntimeError(f"no sim clock on {endpoint} within 60 s; vehicle-sim said:\n{sim.tail()}")
+
+        if not lockstep:
+            wait_clock()
+        companion.start()  # in lockstep the simulator waits for it (and the emulator) at t = 0
         assert companion.proc is not None
         # the flight time counts from when the companion has opened its log (imports done)
         while companion.proc.poll() is None and not log_path.exists():
             time.sleep(0.02)
+        wait_clock()
         t0_sim = clock.now()
         wall0 = time.monotonic()
         sigint_wall: float | None = None
@@ -267,6 +277,7 @@ def run_soak(
         "benchmark": "soak",
         "mission": str(mission.relative_to(REPO) if mission.is_relative_to(REPO) else mission),
         "speed": speed,
+        "lockstep": lockstep,
         "sim_s_requested": sim_s,
         "sim_s_flown": round(sim_flown_s, 1),
         "wall_s": round(wall_s, 1),
@@ -304,7 +315,10 @@ def _interrupt(_signum: int, _frame: Any) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--mission", type=Path, default=REPO / "missions" / "soak.yaml")
-    ap.add_argument("--speed", type=float, default=10.0, help="real-time factor of the simulator")
+    ap.add_argument("--speed", default="max", help="'max' (lockstep only: as fast as the processes allow) or the "
+                    "real-time factor K (in lockstep an upper bound)")
+    ap.add_argument("--no-lockstep", dest="lockstep", action="store_false",
+                    help="free-running: the simulator paced on the wall clock at --speed")
     ap.add_argument("--sim-minutes", type=float, default=30.0, help="sim time to fly before the SIGINT")
     ap.add_argument("--rss-interval-s", type=float, default=1.0, help="wall time between RSS samples")
     ap.add_argument("--warmup-s", type=float, default=20.0, help="sim time into execute of the RSS baseline")
@@ -318,7 +332,14 @@ def main() -> int:
     ap.add_argument("--arms-arg", action="append", default=[], help="extra arms-emulator option (repeatable)")
     args = ap.parse_args()
     signal.signal(signal.SIGTERM, _interrupt)  # unwinds like Ctrl-C: the processes are stopped
-    for name in ("speed", "sim_minutes", "rss_interval_s", "max_growth_mb"):
+    if args.speed != "max":
+        try:
+            args.speed = float(args.speed)
+        except ValueError:
+            ap.error(f"--speed must be 'max' or a positive number, got {args.speed!r}")
+    elif not args.lockstep:
+        ap.error("--speed max needs lockstep (free-running, the pace is the wall clock's: give K)")
+    for name in ("sim_minutes", "rss_interval_s", "max_growth_mb", *(() if args.speed == "max" else ("speed",))):
         v = getattr(args, name)
         if not (math.isfinite(v) and v > 0):
             ap.error(f"--{name.replace('_', '-')} must be a positive number, got {v}")
@@ -341,7 +362,7 @@ def main() -> int:
         return run_soak(mission=mission, speed=args.speed, sim_s=args.sim_minutes * 60.0,
                         workdir=workdir, rss_interval_s=args.rss_interval_s, warmup_s=args.warmup_s,
                         max_growth_mb=args.max_growth_mb, seed=args.seed,
-                        sim_args=tuple(args.sim_arg), arms_args=tuple(args.arms_arg))
+                        sim_args=tuple(args.sim_arg), arms_args=tuple(args.arms_arg), lockstep=args.lockstep)
 
     if args.workdir is not None:
         args.workdir.mkdir(parents=True, exist_ok=True)

@@ -129,6 +129,9 @@ def simulate(
     chunk_steps: Annotated[
         int | None, typer.Option("--chunk-steps", help="Paced chunk length in 2 ms loop steps (default: adapts to --speed so that a chunk lasts at least 1 ms of wall time; see vehicle_sim.server).")
     ] = None,
+    estimator_ready_s: Annotated[
+        float, typer.Option("--estimator-ready-s", help="Sim time after boot before the estimator is ready [s]: arming is refused until then ('Preflight Fail: ekf2 not ready'), as PX4's EKF2 while it aligns. 0..600.")
+    ] = 1.0,
     duration_s: Annotated[
         float | None, typer.Option("--duration-s", help="Stop after this much sim time [s] (default: run until SIGTERM/SIGINT).")
     ] = None,
@@ -219,6 +222,7 @@ def simulate(
             lockstep_start_timeout_s=lockstep_start_timeout_s,
             lockstep_peer_timeout_s=lockstep_peer_timeout_s,
             signing_key=None if signing is None else signing.key,
+            estimator_ready_s=estimator_ready_s,
         )
     except (BusConfigError, ValueError) as exc:
         _usage_error(str(exc))

@@ -112,7 +112,7 @@ _MODE_FLAG_ARMED = 128
 _NAN = float("nan")
 _OFFBOARD_FRESH_S = 0.5
 _SETPOINT_PERIOD_S = 0.02  # setpoint() is called at the 50 Hz position-loop rate
-_ESTIMATOR_READY_S = 1.0
+ESTIMATOR_READY_S = 1.0  # default sim time before the estimator is ready (PX4: EKF2 alignment)
 _TAKEOFF_MIN_ALT_QUIET_M = 0.1  # PX4 raises a take-off altitude this close to the minimum silently
 
 _MODE_NAMES = {
@@ -285,9 +285,11 @@ class Commander:
         landed, maybe_landed, ground_contact (land detector), in_failsafe.
     """
 
-    def __init__(self, params: ParamStore, time_fn: Callable[[], float]) -> None:
+    def __init__(self, params: ParamStore, time_fn: Callable[[], float], *,
+                 estimator_ready_s: float = ESTIMATOR_READY_S) -> None:
         self.params = params
         self._time = time_fn
+        self.estimator_ready_s = float(estimator_ready_s)
         self.armed = False
         self.main_mode = MAIN_MODE_AUTO
         self.sub_mode = SUB_MODE_AUTO_LOITER
@@ -405,7 +407,7 @@ class Commander:
         """The failing preflight checks for arming in the current mode (empty: can arm)."""
         fails: list[str] = []
         now = self._time()
-        if now < _ESTIMATOR_READY_S:
+        if now < self.estimator_ready_s:
             fails.append("Preflight Fail: ekf2 not ready (attitude estimate invalid)")
         st = self._state
         if st is not None and st.battery_remaining < self.params.get("COM_ARM_BAT_MIN"):
@@ -637,7 +639,7 @@ class Commander:
         self._state = st
         if first:
             self._enter_mode(self.main_mode, self.sub_mode)
-        if self.home_ned is None and st.time_s >= _ESTIMATOR_READY_S:
+        if self.home_ned is None and st.time_s >= self.estimator_ready_s:
             self.home_ned = tuple(st.position_ned)  # type: ignore[assignment]
         self._land_detector(st)
         if not self.armed:

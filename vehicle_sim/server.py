@@ -197,8 +197,14 @@ class ServerConfig:
     [wall s] is left behind until it acknowledges again: a backstop for a peer that hangs with
     its session (and so its liveliness token) alive; a killed peer is left behind at once."""
     signing_key: bytes | None = field(default=None, repr=False)
+    estimator_ready_s: float = 1.0
+    """Sim time before the estimator is ready [s]: until then arming is refused ("Preflight
+    Fail: ekf2 not ready") and SYS_STATUS reports the pre-arm check failing, as a PX4 just booted
+    whose EKF2 is still aligning."""
 
     def __post_init__(self) -> None:
+        if not (math.isfinite(self.estimator_ready_s) and 0 <= self.estimator_ready_s <= 600):
+            raise ValueError(f"--estimator-ready-s {self.estimator_ready_s!r} is invalid: expected 0..600 s")
         validate_namespace(self.namespace)
         if self.speed is not None and not (math.isfinite(self.speed) and 0 < self.speed <= 1000):
             raise ValueError(f"--speed {self.speed!r} is invalid: expected max or 0 < K <= 1000")
@@ -262,7 +268,8 @@ class SimServer:
         if vehicle is None:
             from vehicle_sim.vehicle import VehicleSim
 
-            vehicle = VehicleSim(seed=config.seed, physics_rate_hz=config.physics_rate_hz)
+            vehicle = VehicleSim(seed=config.seed, physics_rate_hz=config.physics_rate_hz,
+                                 estimator_ready_s=config.estimator_ready_s)
         self.vehicle = vehicle
         self.keys = Keys(config.namespace)
         self._steps_per_loop = int(round(config.loop_period_s * config.physics_rate_hz))

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vehicle_sim.commander import Commander, FlightSetpoint, VehicleState
+from vehicle_sim.commander import ESTIMATOR_READY_S, Commander, FlightSetpoint, VehicleState
 from vehicle_sim.control import (
     AttitudeControl,
     ControlAllocator,
@@ -96,7 +96,8 @@ class VehicleSim:
     """
 
     def __init__(
-        self, *, params: ParamStore | None = None, seed: int = 0, physics_rate_hz: float = 1000.0
+        self, *, params: ParamStore | None = None, seed: int = 0, physics_rate_hz: float = 1000.0,
+        estimator_ready_s: float = ESTIMATOR_READY_S,
     ) -> None:
         try:
             rate = float(physics_rate_hz)
@@ -112,7 +113,7 @@ class VehicleSim:
         noise = NoiseSource(np.random.default_rng(seed))
         self._imu = Imu(noise)
         self._est = Estimator(self.params, noise)
-        self.commander = Commander(self.params, lambda: self.time_s)
+        self.commander = Commander(self.params, lambda: self.time_s, estimator_ready_s=estimator_ready_s)
         self._pos_ctrl = PositionControl(self.params)
         self._att_ctrl = AttitudeControl(self.params)
         self._rate_ctrl = RateControl(self.params)

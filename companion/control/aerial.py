@@ -234,8 +234,6 @@ class AerialRunner:
         self._truth_t = -1.0
         self._truth_new = False
         self._tick_t: float | None = None
-        if self.lockstep:
-            self.ticks.announce()  # the simulator waits for this loop from now on
 
     def _close(self) -> None:
         for closer in ("ticks", "link", "mocap", "arms"):
@@ -389,8 +387,12 @@ class AerialRunner:
                            arm_command_seq=self.arms.last_command_seq())
 
     def _first_tick(self) -> float:
-        """The loop's first tick (lockstep: the first clock sample; else now)."""
+        """The loop's first tick (lockstep: the tick the simulator holds for it; else now). Only
+        now, with the IK built and everything imported, does a lockstep loop join (its liveliness
+        token, see LockstepTicks.join): a token declared at start-up held a running simulation
+        for its 10 s peer timeout while a companion started."""
         if self.lockstep:
+            self.ticks.join(self.dt)
             return self._lockstep_tick(-math.inf)
         t = self.bus_clock.now()
         self.clock.set(t)
@@ -425,7 +427,7 @@ class AerialRunner:
             return False
         self.lockstep = True
         self._event("the simulator runs in lockstep: the loop now takes its ticks")
-        self.ticks.announce()
+        self.ticks.join(self.dt)
         tick = self.ticks.next_tick(None)
         if tick is not None:
             self.clock.rebase(tick.sim_time_s)
@@ -609,6 +611,10 @@ class AerialRunner:
             self._run_request(takeoff_request(self._takeoff_alt_m), self._hold_home_arms)
         elif how is Resume.OFFBOARD_AGAIN:
             self._enter_offboard_here(est)
+        else:  # the vehicle never left the phase's mode (no hold was confirmed)
+            hb = self.link.telemetry.heartbeat
+            if hb is not None and hb.mode == "OFFBOARD":
+                self.policy.entered_offboard()
         self._vehicle_holding = False
         self._event("failsafe cleared: mission resumes", "WARNING", "companion.failsafe")
 

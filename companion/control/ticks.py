@@ -152,6 +152,51 @@ class LockstepTicks:
     def lockstep(self) -> bool:
         return self.bus.lockstep
 
+    def join(self, dt: float, *, stall_s: float = SIM_CLOCK_STALL_S) -> None:
+        """Become a lockstep peer of the simulator and leave exactly one tick to take: the one it
+        holds for this loop. At sim time 0, held for its expected peers, that is tick 0. A loop
+        that joins a running simulation (a companion restarted mid-flight) declares its
+        liveliness token and acknowledges the tick before the newest, which makes the simulator
+        wait for it at the tick it has reached; once a held sample shows it waiting, every tick
+        before it is dropped. The loop's first step then sees what the simulator produced up to
+        that tick and nothing after it (without this, the simulator ran on at full speed while
+        the token propagated, and the loop began 1.3 s of sim time behind its own telemetry).
+        Returns at once when no clock sample comes for ``stall_s`` (the loop then finds the
+        simulator stopped)."""
+        self.announce()
+        newest = self._newest_after(None, stall_s)
+        if newest is None or (newest.held and newest.sim_time_s < 1e-9):
+            return
+        if newest.sim_time_s < dt - 1e-9:  # tick 0 of a simulator that does not wait for us
+            newest = self._newest_after(newest.sim_time_s, stall_s)
+            if newest is None:
+                return
+        self.ack(newest.sim_time_s - dt, mavlink=None, arm_command_seq={})
+        with self._cv:
+            while True:
+                if self._ticks and self._ticks[-1].held:
+                    while len(self._ticks) > 1:
+                        self._ticks.popleft()
+                    return
+                silent = time.monotonic() - self._last_sample_wall
+                if silent >= stall_s:
+                    return
+                self._cv.wait(stall_s - silent)
+
+    def _newest_after(self, after_s: float | None, stall_s: float) -> ClockTick | None:
+        """Wait for a tick later than ``after_s`` (None: any); drop all but the newest, which stays
+        to be taken. None when no sample came for ``stall_s``."""
+        with self._cv:
+            while True:
+                if self._ticks and (after_s is None or self._ticks[-1].sim_time_s > after_s + 1e-9):
+                    while len(self._ticks) > 1:
+                        self._ticks.popleft()
+                    return self._ticks[-1]
+                silent = time.monotonic() - self._last_sample_wall
+                if silent >= stall_s:
+                    return None
+                self._cv.wait(stall_s - silent)
+
     def next_tick(self, after_s: float | None, *, stall_s: float = SIM_CLOCK_STALL_S) -> ClockTick | None:
         """The first tick later than ``after_s`` (None: any), waiting for it; None when no clock
         sample at all came for ``stall_s`` of wall time (the simulator stopped)."""

@@ -1,5 +1,10 @@
 """The three real processes of the stack, started by tests on free loopback ports, and a lossy
-UDP relay the tests control (real sockets; nothing is mocked)."""
+UDP relay the tests control (real sockets; nothing is mocked).
+
+Every multi-process test flies in deterministic lockstep (``Stack(lockstep=True)``, the default;
+``companion sim`` without ``--no-lockstep``), as fast as the machine allows (``--speed max``), except a
+small free-running smoke set. In lockstep a loaded machine slows the simulation down and changes
+nothing else: a failure is a bug, never a reason to fly again."""
 
 from __future__ import annotations
 
@@ -46,19 +51,29 @@ def stop(proc: subprocess.Popen[bytes] | None, sig: int = signal.SIGTERM) -> Non
 
 @dataclass
 class Stack:
-    """arms-emulator + vehicle-sim on free ports; `companion run` connects with ``mavlink_url``."""
+    """arms-emulator + vehicle-sim on free ports; `companion run` connects with ``mavlink_url``.
+
+    ``lockstep`` (the default): vehicle-sim runs the turn-based lockstep of :mod:`arms.lockstep`
+    (``--lockstep --lockstep-peers companion,arms-emulator``: it waits at t = 0 for both, then
+    passes every 10 ms tick only once each live peer has acknowledged it) and arms-emulator takes
+    its ticks (``--lockstep``); the companion joins by itself (its liveliness token). Sim time then
+    waits for a slow or stopped peer, so a loaded machine makes no data stale. ``speed``: ``"max"``
+    (the default in lockstep: as fast as the processes allow) or a real-time factor K (in lockstep
+    an upper bound; free-running the pace, default 1: real time, as on a vehicle, with room for a
+    loaded machine)."""
 
     tmp: Path
-    speed: float = 2.0
+    speed: float | str | None = None
     sim_args: list[str] = field(default_factory=list)
     arms_args: list[str] = field(default_factory=list)
-    lockstep: bool = False
-    """vehicle-sim --lockstep: the simulation never runs more than 20 ms of sim time ahead of the
-    companion and the arm emulator, so a loaded machine slows it down instead of making their data
-    stale (for tests of an injected fault, which a load-made staleness failsafe would spoil)."""
+    lockstep: bool = True
     namespace: str = field(default_factory=lambda: f"e2e{uuid.uuid4().hex[:8]}")
 
     def __post_init__(self) -> None:
+        if self.speed is None:
+            self.speed = "max" if self.lockstep else 1.0
+        if self.speed == "max" and not self.lockstep:
+            raise ValueError("--speed max is for lockstep stacks (free-running, the pace is the wall clock's)")
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.api_local = free_port(socket.SOCK_DGRAM)
         self.api_remote = free_port(socket.SOCK_DGRAM)
@@ -69,19 +84,32 @@ class Stack:
     def mavlink_url(self) -> str:
         return f"udpin://127.0.0.1:{self.api_remote}"
 
+    @property
+    def speed_arg(self) -> str:
+        """``--speed``'s value: ``max`` or K."""
+        return str(self.speed) if isinstance(self.speed, str) else f"{self.speed:g}"
+
+    @property
+    def sim_lockstep_args(self) -> list[str]:
+        return ["--lockstep", "--lockstep-peers", "companion,arms-emulator"] if self.lockstep else []
+
     def start_arms(self) -> None:
         self.arms = start(
-            [str(BIN / "arms-emulator"), "--zenoh-listen", self.endpoint, "--namespace", self.namespace, *self.arms_args],
+            [str(BIN / "arms-emulator"), "--zenoh-listen", self.endpoint, "--namespace", self.namespace,
+             *(["--lockstep"] if self.lockstep else []), *self.arms_args],
             self.tmp / "arms-emulator.log",
         )
 
-    def start_sim(self, remote_port: int | None = None) -> None:
-        self.sim = start(
-            [str(BIN / "vehicle-sim"), "--speed", str(self.speed), "--namespace", self.namespace,
-             "--zenoh-connect", self.endpoint, "--api-local-port", str(self.api_local),
-             "--api-remote-port", str(remote_port or self.api_remote), "--no-gcs-link", *(["--lockstep"] if self.lockstep else []), *self.sim_args],
-            self.tmp / "vehicle-sim.log",
-        )
+    def sim_argv(self, remote_port: int | None = None, *, gcs_ports: tuple[int, int] | None = None) -> list[str]:
+        """vehicle-sim's command line: its API link sends to ``remote_port`` (default the
+        companion's, ``mavlink_url``); its GCS link on ``gcs_ports`` (local, remote), or none."""
+        gcs = ["--gcs-local-port", str(gcs_ports[0]), "--gcs-remote-port", str(gcs_ports[1])] if gcs_ports else ["--no-gcs-link"]
+        return [str(BIN / "vehicle-sim"), "--speed", self.speed_arg, "--namespace", self.namespace,
+                "--zenoh-connect", self.endpoint, "--api-local-port", str(self.api_local),
+                "--api-remote-port", str(remote_port or self.api_remote), *gcs, *self.sim_lockstep_args, *self.sim_args]
+
+    def start_sim(self, remote_port: int | None = None, *, gcs_ports: tuple[int, int] | None = None) -> None:
+        self.sim = start(self.sim_argv(remote_port, gcs_ports=gcs_ports), self.tmp / "vehicle-sim.log")
 
     def companion_argv(self, mission: Path, log: Path, url: str | None = None) -> list[str]:
         return [str(BIN / "companion"), "run", str(mission), "--mavlink", url or self.mavlink_url,

@@ -8,10 +8,12 @@ from __future__ import annotations
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 
+from arms.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
 
 from .stack import BIN, REPO, LossyRelay, Stack, stop
@@ -19,7 +21,7 @@ from .stack import BIN, REPO, LossyRelay, Stack, stop
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 DEMO = REPO / "missions" / "takeoff_arms_land.yaml"
-SPEED = 2.0
+SPEED = 1.0  # the free-running smoke test's pace: real time, as on a vehicle
 TOPICS = ["/tasks", "/state/estimate", "/state/joints", "/setpoint/vehicle", "/setpoint/joints",
           "/mavlink/heartbeat", "/events", "/truth", "/tf", "/mission", "/summary"]
 
@@ -44,30 +46,19 @@ def assert_landed_disarmed(log) -> None:
     assert any(m["mode"] == "AUTO.LAND" for m in hb), {m["mode"] for m in hb}
 
 
-#: Failsafes a loaded machine causes by itself: at --speed K a stall of 200/K ms of wall time in
-#: any of the three processes makes the arm states or the mocap stale in sim time.
-LOAD_FAILSAFES = {"arms_stale", "mocap_lost"}
-
-
-def load_induced(proc: subprocess.CompletedProcess[str]) -> bool:
-    """The run failed only by staleness failsafes (see LOAD_FAILSAFES), as a starved machine makes."""
-    line = next((x.strip() for x in proc.stdout.splitlines() if x.strip().startswith("failsafes:")), "")
-    kinds = {k.strip() for k in line.removeprefix("failsafes:").split(",") if k.strip()}
-    return proc.returncode == 1 and bool(kinds) and kinds <= LOAD_FAILSAFES
+#: One control period (the missions' 100 Hz loop), the step of a lockstep companion's clock [sim s].
+CONTROL_DT_S = 0.01
 
 
 def test_demo_mission_end_to_end(tmp_path: Path) -> None:
-    """The default path (no lockstep) at 2x; flown once more in lockstep when the only failure was
-    a staleness failsafe of a loaded machine (printed; the second flight is judged in full)."""
+    """The free-running smoke test (--no-lockstep: the simulator paced on the wall clock in real time, the
+    companion keeping up as it can), judged in full."""
     log_path = tmp_path / "demo.mcap"
-    argv = [str(BIN / "companion"), "sim", str(DEMO), "--speed", str(SPEED), "--log", str(log_path), "--no-live"]
-    proc = run_companion(argv)
-    if load_induced(proc):
-        print(f"\nstaleness failsafe on a loaded machine, flying it again in lockstep:\n{proc.stdout}")
-        log_path = tmp_path / "demo-lockstep.mcap"
-        proc = run_companion(argv[:-3] + ["--lockstep", "--log", str(log_path), "--no-live"])
+    proc = run_companion([str(BIN / "companion"), "sim", str(DEMO), "--no-lockstep", "--speed", str(SPEED),
+                          "--log", str(log_path), "--no-live"])
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr
+    assert "lockstep" not in proc.stdout.splitlines()[0], proc.stdout
     log = read_log(log_path)
     for topic in TOPICS:
         assert len(log.topic(topic)) > 0, f"{topic} missing from the log"
@@ -114,23 +105,22 @@ def _numbers(m: dict) -> list:
 
 
 def test_mocap_loss_fails_safe(tmp_path: Path) -> None:
-    """3 s without motion capture in the execute phase: hold, then land; the run fails."""
+    """3 s without motion capture in the execute phase (lockstep, --speed max): hold, then land;
+    the run fails, with mocap_lost as its one failsafe."""
     log_path = tmp_path / "mocap.mcap"
-    # in lockstep: the failsafe is the blackout's, not a load-made arms_stale; the peer timeout is
-    # short so that a loop blocked for over 0.2 s of wall time still shows (the simulation then goes
-    # on without it: the old blocking hold request, ~1 s of sim, left a 0.6 s gap)
-    proc = run_companion([str(BIN / "companion"), "sim", str(DEMO), "--speed", str(SPEED), "--log", str(log_path),
-                          "--no-live", "--lockstep", "--sim-arg=--mocap-blackout=12:3",
-                          "--sim-arg=--lockstep-peer-timeout-s=0.2"])
+    proc = run_companion([str(BIN / "companion"), "sim", str(DEMO), "--speed", "max", "--log", str(log_path),
+                          "--no-live", "--sim-arg=--mocap-blackout=12:3"])
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr
     log = read_log(log_path)
     assert any("failsafe mocap_lost" in e for e in events(log)), events(log)
+    assert failsafe_kinds(log) == ["mocap_lost"], events(log)
     assert "failsafe_land" in phases(log)
     assert_landed_disarmed(log)
     assert "mocap_lost" in proc.stdout
     # The hold request (AUTO.LOITER, confirmed by a 1 Hz heartbeat) does not stop the loop: the
-    # frozen arms are commanded at the control rate all through the hold.
+    # frozen arms are commanded at every tick all through the hold (in lockstep a loop step that
+    # waited would show as a gap of more than one control period, however long it took).
     ev = log.topic("/events")
     t_hold = next(t for t, m in zip(ev.times_s, ev.messages, strict=True) if m["message"].startswith("failsafe: holding"))
     t_held = next(t for t, m in zip(ev.times_s, ev.messages, strict=True)
@@ -139,13 +129,28 @@ def test_mocap_loss_fails_safe(tmp_path: Path) -> None:
     sp = log.topic("/setpoint/joints").times_s
     during = sp[(sp >= t_hold) & (sp <= t_land)]
     assert t_hold < t_held < t_land and during.size > 50, (t_hold, t_held, t_land, during.size)
-    assert float(np.max(np.diff(during))) < 0.1, float(np.max(np.diff(during)))  # 10 control periods
+    assert float(np.max(np.diff(during))) <= CONTROL_DT_S + 1e-6, float(np.max(np.diff(during)))
+    # the blackout starts at 12 s (stamps >= 12 s are lost; the last sample, stamped 11.99 s, comes
+    # 5 ms later): mocap_lost when its age passes the estimator's timeout, in sim time
+    t_lost = next(t for t, m in zip(ev.times_s, ev.messages, strict=True) if m["message"].startswith("failsafe mocap_lost"))
+    print(f"\nmocap blackout 12-15 s: failsafe mocap_lost at {t_lost:.3f} s, hold at {t_hold:.3f} s, "
+          f"AUTO.LOITER confirmed at {t_held:.3f} s, failsafe_land at {t_land:.3f} s; "
+          f"{during.size} joint setpoints in between, largest gap {np.max(np.diff(during)) * 1000:.3f} ms")
+    assert 12.0 < t_lost < 13.0, t_lost
+
+
+def failsafe_kinds(log) -> list[str]:
+    """The failsafes the supervisor raised, in order (not its holding/landing/cleared notes)."""
+    return [m["message"].split()[1].rstrip(":") for m in log.topic("/events").messages
+            if m["name"] == "companion.failsafe" and m["message"].startswith("failsafe ")
+            and m["message"].split()[1].rstrip(":") not in ("holding", "vehicle", "cleared", "landing")]
 
 
 def test_stale_arms_fail_safe(tmp_path: Path) -> None:
-    """The arm emulator dies mid-flight: the arms' states go stale, the companion holds then lands
-    (in lockstep: the simulation leaves the dead emulator behind after its peer timeout)."""
-    stack = Stack(tmp_path, speed=SPEED, lockstep=True)
+    """The arm emulator dies (SIGKILL) mid-flight: the simulation leaves it behind at once (its
+    liveliness token is gone) and goes on; the arms' states go stale, the companion holds then
+    lands (exit 1), and arms_stale is its one failsafe."""
+    stack = Stack(tmp_path)
     log_path = tmp_path / "arms.mcap"
     try:
         stack.start_arms()
@@ -154,7 +159,7 @@ def test_stale_arms_fail_safe(tmp_path: Path) -> None:
         # wait for the execute phase in the log being written, then kill the emulator
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not _in_phase(log_path, "execute"):
-            time.sleep(0.5)
+            time.sleep(0.2)
         assert _in_phase(log_path, "execute"), "the mission never reached execute"
         stop(stack.arms, 9)
         out, err = comp.communicate(timeout=240)
@@ -162,40 +167,65 @@ def test_stale_arms_fail_safe(tmp_path: Path) -> None:
         assert "Traceback" not in err
         log = read_log(log_path)
         assert any("failsafe arms_stale" in e for e in events(log)), events(log)
+        assert failsafe_kinds(log) == ["arms_stale"], events(log)
         assert_landed_disarmed(log)
     finally:
         stack.close()
 
 
 def test_link_loss_fails_safe(tmp_path: Path) -> None:
-    """A 4 s MAVLink blackout in flight: link loss declared, the failsafe runs, the vehicle lands.
-    Not in lockstep: in a fresh clone's run a companion stall of ~1 s at the start of execute let
-    the lockstep simulator go on after its peer timeout, PX4's offboard-loss hold came before the
-    blackout, and the companion read it as a takeover (a known, undiagnosed fragility of lockstep;
-    the lossy-link test in tests/reliability covers link loss in lockstep)."""
-    stack = Stack(tmp_path, speed=SPEED)
+    """A MAVLink blackout of 4 s of sim time in execute (lockstep, --speed max; the relay drops
+    everything both ways, so each side stops waiting for the other's frames after the 50 ms wall
+    grace and the simulation goes on): link loss declared 1.5 s of sim time after the last
+    heartbeat that came through, the link_lost failsafe runs, the vehicle lands."""
+    stack = Stack(tmp_path)
     log_path = tmp_path / "link.mcap"
     relay = LossyRelay(stack.api_remote)
+    session = None
     try:
         stack.start_arms()
         stack.start_sim(remote_port=relay.vehicle_port)
+        clock, keys = Clock(), Keys(stack.namespace)
+        session = open_session(connect=[stack.endpoint])
+
+        def on_clock(sample: Any) -> None:
+            try:
+                clock.on_clock_sample(sample.payload.to_bytes(), keys.clock)
+            except PayloadError:
+                pass
+
+        session.declare_subscriber(keys.clock, on_clock)
         comp = subprocess.Popen(stack.companion_argv(DEMO, log_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not _in_phase(log_path, "execute"):
-            time.sleep(0.5)
+            time.sleep(0.2)
         assert _in_phase(log_path, "execute")
         relay.blackout = True
-        time.sleep(4.0)
+        t_black0 = clock.now()
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and clock.now() - t_black0 < 4.0:
+            time.sleep(0.01)
         relay.blackout = False
+        t_black1 = clock.now()
+        assert t_black1 - t_black0 >= 4.0, (t_black0, t_black1)
         out, err = comp.communicate(timeout=240)
         assert comp.returncode == 1, out + err
         log = read_log(log_path)
-        ev = events(log)
-        assert any("link_lost" in e for e in ev), ev
-        assert any("failsafe link_lost" in e for e in ev), ev
+        ev = log.topic("/events")
+        evs = list(zip(ev.times_s, ev.messages, strict=True))
+        t_ll = next(t for t, m in evs if m["message"].startswith("link_lost") and t >= t_black0)
+        t_fs = next(t for t, m in evs if m["message"].startswith("failsafe link_lost") and t >= t_black0)
+        print(f"\nblackout {t_black0:.2f}-{t_black1:.2f} s (sim): link_lost {t_ll - t_black0:.2f} s after its start, "
+              f"failsafe at {t_fs:.2f} s; relay: forwarded {relay.forwarded}, dropped {relay.dropped}")
+        # the last heartbeat through came at most 1 s (its period) before the blackout; the link
+        # is lost 1.5 s of sim time after it (0.1 s of slack for the test's view of the clock)
+        assert 0.5 - 0.1 <= t_ll - t_black0 <= 1.5 + 0.1, (t_ll, t_black0)
+        assert t_ll <= t_fs <= t_ll + 3 * CONTROL_DT_S + 1e-6, (t_ll, t_fs)
+        assert failsafe_kinds(log) == ["link_lost"], [m["message"] for _, m in evs]
         assert_landed_disarmed(log)
-        print(f"\nrelay: forwarded {relay.forwarded}, dropped {relay.dropped}")
     finally:
+        if session is not None:
+            session.close()
         relay.close()
         stack.close()
 
@@ -220,12 +250,12 @@ def test_bad_mission_is_refused_and_nothing_flies(tmp_path: Path) -> None:
 
 
 def test_lockstep_at_speed_10_flies_without_starving_the_loop(tmp_path: Path) -> None:
-    """`companion sim --speed 10 --lockstep`: on this 2-core machine the stack cannot run 10x (it
-    needs ~3 cores); without lockstep its data goes stale and it fails safe. In lockstep the
-    simulation waits for the companion and the emulator, the mission succeeds with no failsafe,
-    and the simulation ran as fast as the peers allowed (printed)."""
+    """`companion sim --speed 10` (lockstep, the default): on this 2-core machine the stack cannot
+    run 10x (it needs ~3 cores); the simulation waits for the companion and the emulator, so 10 is
+    an upper bound: the mission succeeds with no failsafe, every control step one 10 ms tick after
+    the one before, and the simulation ran as fast as the peers allowed (printed)."""
     log_path = tmp_path / "lockstep.mcap"
-    proc = run_companion([str(BIN / "companion"), "sim", str(DEMO), "--speed", "10", "--lockstep", "--log",
+    proc = run_companion([str(BIN / "companion"), "sim", str(DEMO), "--speed", "10", "--log",
                           str(log_path), "--no-live"])
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "lockstep" in proc.stdout
@@ -233,36 +263,29 @@ def test_lockstep_at_speed_10_flies_without_starving_the_loop(tmp_path: Path) ->
     assert not [e for e in events(log) if e.startswith("failsafe")], events(log)
     assert phases(log) == ["preflight", "takeoff", "move_to_start", "execute", "hold", "land", "done"]
     assert_landed_disarmed(log)
+    steps = np.array([m["t"] for m in log.topic("/tasks").messages])
+    np.testing.assert_allclose(np.diff(steps), CONTROL_DT_S, atol=1e-6)
     summary = next(line for line in proc.stdout.splitlines() if line.startswith("steps:"))
-    print(f"\n--speed 10 --lockstep: {summary}")
+    assert "deadline misses 0" in summary, summary
+    print(f"\n--speed 10 (lockstep): {summary}")
+
+
+#: vehicle-sim --estimator-ready-s of the boot test [sim s]
+ESTIMATOR_READY_S = 3.0
 
 
 def test_a_vehicle_just_booted_is_armed_once_its_pre_arm_checks_pass(tmp_path: Path) -> None:
-    """The companion is up before the simulator: it hears the vehicle in its first sim second,
-    when PX4 (and vehicle-sim) refuse to arm ("Preflight Fail: ekf2 not ready"). It waits for the
-    pre-arm bit of SYS_STATUS (MAVSDK's health.is_armable), then arms: no refusal, it takes off and
-    flies on in OFFBOARD (where the test ends it), commanding the arms all through the OFFBOARD
+    """The companion is up before the simulator (lockstep, --speed max): the simulator, told to
+    expect it (--lockstep-peers), waits at t = 0 for its ack; the companion, which waits for a
+    vehicle before its loop starts, takes the ticks from the first one. The vehicle's estimator
+    takes 3 s to align (--estimator-ready-s 3, a PX4 whose EKF2 is slow to start): the companion
+    is ready to arm before that, when PX4 (and vehicle-sim) refuse to arm ("Preflight Fail: ekf2
+    not ready"). It waits for the pre-arm bit of
+    SYS_STATUS (MAVSDK's health.is_armable), then arms: no refusal, it takes off and flies on in
+    OFFBOARD (where the test ends it), commanding the arms at every tick all through the OFFBOARD
     request (a blocking request left 141 ms of sim time without joint setpoints here, 1.1 s in the
-    demo at 1x; now 12-14 ms). Flown again once if only that gap failed (a stall of a loaded
-    machine); a blocking request fails both flights."""
-    gap = _boot_flight(tmp_path / "first")
-    if gap >= GAP_BOUND_S:
-        print(f"gap {gap * 1000:.0f} ms: flying again once (a loaded machine?)")
-        gap = _boot_flight(tmp_path / "second")
-    assert gap < GAP_BOUND_S, gap
-
-
-#: joint-setpoint gap through the OFFBOARD request [sim s]; 0.2 s of wall time at half speed
-GAP_BOUND_S = 0.1
-
-
-def _boot_flight(tmp_path: Path) -> float:
-    """One flight of the test above; returns the largest /setpoint/joints gap from arming to 0.5 s
-    after OFFBOARD [sim s] (everything else asserted here)."""
-    tmp_path.mkdir(parents=True)
-    # at half speed the simulator's first heartbeat (sent by wall time, after 1 s) comes at 0.5 s of
-    # sim time, before its estimator is ready (1 s); not in lockstep, so that a blocked loop shows
-    stack = Stack(tmp_path, speed=0.5)
+    demo at 1x): the largest /setpoint/joints gap is one control period."""
+    stack = Stack(tmp_path, sim_args=[f"--estimator-ready-s={ESTIMATOR_READY_S:g}"])
     log_path = tmp_path / "boot.mcap"
     comp = None
     try:
@@ -284,18 +307,22 @@ def _boot_flight(tmp_path: Path) -> float:
     log = read_log(log_path)
     ev = log.topic("/events")
     evs = list(zip(ev.times_s, ev.messages, strict=True))
+    # in lockstep from its first step (it waited for the vehicle, then took the simulator's ticks)
+    steps = np.array([m["t"] for m in log.topic("/tasks").messages])
+    np.testing.assert_allclose(np.diff(steps), CONTROL_DT_S, atol=1e-9)
     waiting = [t for t, m in evs if m["message"].startswith("waiting for the vehicle's pre-arm checks")]
     passed = [(t, m["message"]) for t, m in evs if m["message"].startswith("pre-arm checks passed")]
     armed = next(t for t, m in evs if "Armed by external command" in m["message"])
     print(f"\nheard at sim {waiting[0] if waiting else float('nan'):.2f} s; {passed[0][1] if passed else 'no wait'}; "
           f"armed at {armed:.2f} s")
-    assert waiting and passed and waiting[0] < passed[0][0] <= armed, evs[:12]
-    assert armed >= 1.0  # vehicle-sim's estimator is ready after 1 s of sim time
+    assert waiting and passed and waiting[0] < ESTIMATOR_READY_S <= passed[0][0] <= armed, evs[:12]
+    # the pre-arm bit comes with the first SYS_STATUS (1 Hz) after the estimator is ready
+    assert ESTIMATOR_READY_S <= armed <= ESTIMATOR_READY_S + 1.1, armed
     assert not any("Arming denied" in m["message"] or "Preflight Fail" in m["message"] for _, m in evs)
     t_off = next(t for t, m in evs if m["message"].startswith("OFFBOARD: the companion is in control"))
     sp = log.topic("/setpoint/joints").times_s
     around = sp[(sp >= armed) & (sp <= t_off + 0.5)]
     assert around.size > 100, around.size
     gap = float(np.max(np.diff(around)))
-    print(f"largest /setpoint/joints gap from arming to OFFBOARD: {gap * 1000:.0f} ms of sim time")
-    return gap
+    print(f"largest /setpoint/joints gap from arming to OFFBOARD: {gap * 1000:.3f} ms of sim time")
+    assert gap <= CONTROL_DT_S + 1e-6, gap

@@ -2,7 +2,8 @@
 `companion sim` as a subprocess and judged on their flight logs.
 
 The aerial missions fly through the whole stack (vehicle-sim and arms-emulator as processes,
-MAVLink over UDP, Zenoh) at --speed 2; the Movo ones run on the in-process kinematic simulation
+MAVLink over UDP, Zenoh) in deterministic lockstep (`companion sim`'s default) at --speed max, so
+every run of a mission gives the same log whatever the machine's load; the Movo ones run on the in-process kinematic simulation
 of `companion sim`. Every claim of the paper's sections 6-7 that the simulation reproduces is
 checked with a number; the README's "Reproducing the paper" table gives the measured values and
 the claims it does not reproduce, with the reason. `companion log plot` runs on every log.
@@ -25,14 +26,14 @@ from companion.cli import app as cli_app
 from companion.control.records import SAFETY_TOLERANCE
 from companion.flightlog.plot import fov_misalignment_deg
 from companion.missions.loader import load_mission_text
-from tests.e2e.test_companion_e2e import load_induced
 
 from .logcheck import MissionLog, load, nominal_mask
 
 ROOT = Path(__file__).resolve().parents[2]
 COMPANION = [sys.executable, "-m", "companion.cli"]
-AERIAL_SPEED = 2.0
-#: Wall-time limit on one `companion sim` run (a loaded machine runs --speed 2 at about 1.6x).
+AERIAL_SPEED = "max"
+#: Wall-time limit on one `companion sim` run (lockstep at --speed max runs ~2x on this machine,
+#: ~1x with a busy loop on one of its two cores: an 86 s mission takes under 100 s).
 SIM_TIMEOUT_S = 280
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
@@ -50,13 +51,11 @@ def _companion_cmd() -> list[str]:
     return [str(exe)] if exe.exists() else COMPANION
 
 
-def _sim(mission: str, out: Path, *, speed: float | None, lockstep: bool = False) -> tuple[subprocess.CompletedProcess[str], Path]:
+def _sim(mission: str, out: Path, *, speed: float | str | None) -> tuple[subprocess.CompletedProcess[str], Path]:
     log = out / f"{Path(mission).stem}.mcap"
     cmd = _companion_cmd() + ["sim", str(ROOT / "missions" / mission), "--log", str(log), "--no-live"]
     if speed is not None:
         cmd += ["--speed", str(speed)]
-    if lockstep:
-        cmd += ["--lockstep"]
     # A new session, so that a timeout kills `companion sim` *and* the vehicle-sim and
     # arms-emulator it started (a plain kill would orphan them).
     popen = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=out, start_new_session=True)
@@ -81,16 +80,10 @@ class Run:
         return f"companion sim exit {self.proc.returncode}\n{self.proc.stdout}\n{self.proc.stderr[-3000:]}"
 
 
-def _run(tmp_path_factory: pytest.TempPathFactory, mission: str, speed: float | None) -> Run:
-    """Run the mission; once more, in lockstep (the simulation then waits for a starved peer
-    instead of letting its data go stale), when the only failure was a staleness failsafe of a
-    loaded machine. The second run is judged in full, like the first."""
+def _run(tmp_path_factory: pytest.TempPathFactory, mission: str, speed: float | str | None) -> Run:
+    """Run the mission once (in lockstep a loaded machine only slows it down: a failure is a bug)."""
     out = tmp_path_factory.mktemp(Path(mission).stem)
     proc, log = _sim(mission, out, speed=speed)
-    if speed is not None and load_induced(proc):
-        print(f"{mission}: staleness failsafe on a loaded machine, flying it again in lockstep:\n{proc.stdout}")
-        out = tmp_path_factory.mktemp(Path(mission).stem + "_again")
-        proc, log = _sim(mission, out, speed=speed, lockstep=True)
     return Run(proc, log)
 
 
@@ -120,16 +113,22 @@ def _execute(run: Run) -> tuple[float, float]:
 
 
 def assert_flown(run: Run) -> None:
-    """The aerial run flew the whole mission (landed, log complete, every execute step) and
-    either succeeded or failed only on staleness failsafes a loaded machine causes (recovered:
-    the mission resumed). Those are printed; any other failure fails the test."""
+    """The aerial run succeeded (exit 0, no failsafe) and flew the whole mission (landed, log
+    complete, every execute step, each one control period after the one before)."""
     proc = run.proc
-    if proc.returncode != 0:
-        assert load_induced(proc), run.explain()
-        print(f"{run.log_path.name}: load-induced staleness failsafes (recovered):\n{proc.stdout}")
+    assert proc.returncode == 0, run.explain()
+    assert "failsafes:" not in proc.stdout, run.explain()
+    assert "deadline misses 0" in proc.stdout, run.explain()
     events = [m.get("message", "") for m in run.log.log.topic("/events").messages]
     assert "landed and disarmed" in events, "the vehicle did not land and disarm"
     assert_completed(run)
+    # lockstep: execute ran its exact number of steps, each one control period after the last
+    tasks = [m for m in run.log.log.topic("/tasks").messages if m["phase"] == "execute"]
+    mission = load_mission_text(run.log.log.mission["text"], str(run.log_path))
+    hz = mission.rates.control_hz
+    duration = sum(p.duration_s for p in mission.phases if p.type == "execute")
+    assert len(tasks) == round(duration * hz), (len(tasks), duration * hz)
+    np.testing.assert_allclose(np.diff([m["t"] for m in tasks]), 1.0 / hz, atol=1e-9)
 
 
 def assert_completed(run: Run) -> None:
@@ -372,12 +371,12 @@ def test_movo_case2(movo2: Run, movo1: Run, tmp_path: Path) -> None:
 
 
 def test_aerial_case1_timing(aerial1: Run) -> None:
-    """Issue 5's criterion, measured (not asserted on wall time): at --speed K the run should
-    take under a third of its simulated duration plus the start-up. Prints the numbers."""
+    """The speed achieved in lockstep at --speed max, measured (printed, never asserted: the
+    machine is shared); the simulated duration is asserted."""
     out = aerial1.proc.stdout
     line = next(x for x in out.splitlines() if x.startswith("steps:"))
     sim_s = float(line.split("simulated")[1].split("s in")[0])
     wall_s = float(line.split("s in")[1].split("s wall")[0])
-    print(f"aerial case 1 at --speed {AERIAL_SPEED:g}: simulated {sim_s:.1f} s in {wall_s:.1f} s wall "
+    print(f"aerial case 1 at --speed {AERIAL_SPEED}: simulated {sim_s:.1f} s in {wall_s:.1f} s wall "
           f"(ratio {sim_s / wall_s:.2f}; real time would be {sim_s:.1f} s)")
     assert math.isfinite(sim_s) and sim_s > 30.0

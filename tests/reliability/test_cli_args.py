@@ -51,6 +51,7 @@ CASES = [
     C("vehicle-sim", "--mocap-rate-hz", "nan", expect=("--mocap-rate-hz", "0 < rate <= 1000 Hz")),
     C("vehicle-sim", "--lockstep-peer-timeout-s", "0", expect=("--lockstep-peer-timeout-s", "0.05..600 s")),
     C("vehicle-sim", "--lockstep-start-timeout-s", "nan", expect=("--lockstep-start-timeout-s", "0.1..86400 s")),
+    *(C("vehicle-sim", "--estimator-ready-s", v, expect=("--estimator-ready-s", "0..600 s")) for v in ("nan", "-1", "601")),
     *(C("vehicle-sim", "--lockstep-peers", v, expect=("--lockstep-peers", "letters, digits, '-' or '_'"))
       for v in ("bad name", "companion,", "a/b")),
     C("vehicle-sim", "--bind-host", "300.1.1.1", expect=("--bind-host", "IPv4 address")),

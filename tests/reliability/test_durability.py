@@ -30,7 +30,7 @@ DEMO = REPO / "missions" / "takeoff_arms_land.yaml"
 
 
 def test_sigkill_leaves_a_log_that_reads_to_within_1s(tmp_path: Path) -> None:
-    stack = Stack(tmp_path, speed=2.0, lockstep=True)  # no load-made failsafe before the kill
+    stack = Stack(tmp_path)  # lockstep: no failsafe before the kill, whatever the load
     log_path = tmp_path / "killed.mcap"
     session = None
     comp: subprocess.Popen[str] | None = None
@@ -88,11 +88,11 @@ def test_sigkill_leaves_a_log_that_reads_to_within_1s(tmp_path: Path) -> None:
 
 
 def test_short_soak_no_gaps_bounded_memory(tmp_path: Path) -> None:
-    """100 s of sim time of missions/soak.yaml at --speed 2 (the speed this shared machine keeps
-    up with; benchmarks/soak.py runs 30 minutes at --speed 10)."""
+    """100 s of sim time of missions/soak.yaml in lockstep at --speed max (benchmarks/soak.py flies
+    30 minutes): no sequence gap, no missed tick, memory bounded."""
     sim_minutes = 100.0 / 60.0
     proc = subprocess.run(
-        [sys.executable, str(REPO / "benchmarks" / "soak.py"), "--speed", "2", "--sim-minutes", f"{sim_minutes:.4f}",
+        [sys.executable, str(REPO / "benchmarks" / "soak.py"), "--speed", "max", "--sim-minutes", f"{sim_minutes:.4f}",
          "--warmup-s", "10", "--max-growth-mb", "25", "--workdir", str(tmp_path)],
         capture_output=True, text=True, timeout=300, cwd=REPO)
     assert proc.stdout.strip(), proc.stderr
@@ -104,7 +104,8 @@ def test_short_soak_no_gaps_bounded_memory(tmp_path: Path) -> None:
     assert r["sequence_gaps"] == 0, r["sequence_gaps_by_topic"]
     assert r["step_numbering_jumps"] == 0
     assert r["messages"]["/tasks"] == r["control"]["steps"] > 1000
-    assert isinstance(r["control"]["deadline_misses"], int)
+    assert r["control"]["deadline_misses"] == 0, r["control"]
+    assert r["lockstep"] is True
     assert r["memory"]["samples"] > 20
     assert r["memory"]["growth_mb"] < 25.0, r["memory"]
     assert proc.returncode == 0, r

@@ -19,6 +19,7 @@ The 3 s mocap blackout, the killed arm emulator and a 4 s link blackout are in t
 
 from __future__ import annotations
 
+import json
 import math
 import signal
 import socket
@@ -39,15 +40,14 @@ from pymavlink.dialects.v20 import common as mav2
 from arms.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
 from companion.link.px4_modes import mode_name
-from tests.e2e.stack import BIN, REPO, LossyRelay, Stack, free_port, start
+from tests.e2e.stack import REPO, LossyRelay, Stack, free_port
 from tests.e2e.test_companion_e2e import _in_phase, assert_landed_disarmed, events, phases
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 DEMO = REPO / "missions" / "takeoff_arms_land.yaml"
-SPEED = 2.0
 CONTROL_DT_S = 0.01
-LINK_TIMEOUT_S = 1.5  # companion's link timeout (wall s), AerialOptions.link_timeout_s
+LINK_TIMEOUT_S = 1.5  # companion's link timeout (sim s in lockstep), AerialOptions.link_timeout_s
 RECOVER_TIMEOUT_S = 2.0  # supervisor: hold this long (sim s), then land
 DIVERGENCE_RAD = 0.15  # ArmClient.divergence_threshold_rad
 DIVERGENCE_TIME_S = 0.2  # ArmClient.divergence_time_s
@@ -93,24 +93,6 @@ class RecordingRelay(LossyRelay):
 
     def frames(self, tag: str) -> list[tuple[str, float, str, int | None]]:
         return [f for f in self.sent if f[0] == tag]
-
-
-class HeartbeatRelay(LossyRelay):
-    """The lossy relay, also noting the wall time of every vehicle HEARTBEAT it let through
-    (MAVLink 2 frames from system 1 component 1: magic 0xFD, message id 0)."""
-
-    def __init__(self, companion_port: int, **kw: Any) -> None:
-        self.heartbeats_forwarded: list[float] = []
-        super().__init__(companion_port, **kw)
-
-    def on_vehicle_datagram_forwarded(self, data: bytes) -> None:
-        if len(data) >= 10 and data[0] == 0xFD and data[5] == 1 and data[6] == 1 and data[7:10] == b"\x00\x00\x00":
-            self.heartbeats_forwarded.append(time.monotonic())
-
-    def silences(self, w0: float, w1: float, longer_than_s: float) -> int:
-        """Heartbeat silences longer than ``longer_than_s`` that began between wall times w0, w1."""
-        hb = self.heartbeats_forwarded
-        return sum(1 for a, b in zip(hb, hb[1:], strict=False) if w0 <= a <= w1 and b - a > longer_than_s)
 
 
 class GcsListener:
@@ -201,13 +183,6 @@ class GcsListener:
         self.conn.close()
 
 
-def sim_with_gcs_argv(stack: Stack, api_remote_port: int, gcs_local: int, gcs_remote: int) -> list[str]:
-    return [str(BIN / "vehicle-sim"), "--speed", str(stack.speed), "--namespace", stack.namespace,
-            "--zenoh-connect", stack.endpoint, "--api-local-port", str(stack.api_local),
-            "--api-remote-port", str(api_remote_port), "--gcs-local-port", str(gcs_local),
-            "--gcs-remote-port", str(gcs_remote)] + (["--lockstep"] if stack.lockstep else [])
-
-
 def popen(argv: list[str]) -> subprocess.Popen[str]:
     return subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
 
@@ -216,17 +191,18 @@ def popen(argv: list[str]) -> subprocess.Popen[str]:
 def gcs_stack(tmp_path: Path, *, lockstep: bool = True) -> Iterator[tuple[Stack, RecordingRelay, GcsListener, list[subprocess.Popen[str]]]]:
     """arms-emulator and vehicle-sim (its API link through a RecordingRelay, its GCS link to a
     GcsListener that has heard it); the companions the test appends to the list are killed (after
-    SIGCONT, should it have stopped one) when it ends, then the rest is closed. In lockstep (see
-    Stack.lockstep): a killed or stopped companion is left behind after the peer timeout (1 s of
-    wall time, during which the simulation holds), so the failsafe times in sim time are PX4's."""
-    stack = Stack(tmp_path, speed=SPEED, lockstep=lockstep)
+    SIGCONT, should it have stopped one) when it ends, then the rest is closed. In lockstep (the
+    default, see Stack.lockstep) a killed companion is left behind at once (its liveliness token
+    goes with it), so the failsafe times in sim time are PX4's; free-running (``lockstep=False``)
+    the simulator runs in real time (--speed 1) on the wall clock, whatever the companion does."""
+    stack = Stack(tmp_path, lockstep=lockstep)
     relay = RecordingRelay(stack.api_remote)
     gcs_local, gcs_remote = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     gcs: GcsListener | None = None
     procs: list[subprocess.Popen[str]] = []
     try:
         stack.start_arms()
-        stack.sim = start(sim_with_gcs_argv(stack, relay.vehicle_port, gcs_local, gcs_remote), tmp_path / "vehicle-sim.log")
+        stack.start_sim(relay.vehicle_port, gcs_ports=(gcs_local, gcs_remote))
         gcs = GcsListener(gcs_remote)
         wait_until(lambda: gcs.mode is not None, 60, "the simulator's heartbeat on the GCS link")
         yield stack, relay, gcs, procs
@@ -330,39 +306,22 @@ def test_companion_sigkill_sim_failsafe_restart_and_resume(tmp_path: Path) -> No
 
 
 # ---------------------------------------------------------------------------------------------
-def _overload_signs(log_path: Path) -> list[str]:
-    """Failures a loaded machine causes by itself (arm states late beyond 200 ms of sim time, mode
-    changes unacknowledged), not the faults this test injects."""
-    try:
-        msgs = [m["message"] for m in read_log(log_path).topic("/events").messages]
-    except Exception:  # noqa: BLE001 - no log at all: not an overload sign
-        return []
-    return [m for m in msgs if m.startswith("failsafe arms_stale") or "Timeout" in m]
-
-
 def test_link_loss_and_short_mocap_dropouts(tmp_path: Path) -> None:
-    """Flown again once when the first flight failed and the loaded machine alone explains it."""
-    try:
-        _link_flight(tmp_path / "first")
-    except (AssertionError, StopIteration, ValueError) as exc:
-        why = _overload_signs(tmp_path / "first" / "link.mcap")
-        if not why:
-            raise
-        print(f"\nfirst flight spoiled by the loaded machine ({len(why)} events: {why[:3]}); flying again ({exc})")
-        _link_flight(tmp_path / "second")
+    """In lockstep (--speed max): 20 % MAVLink loss through execute, 0.3 s mocap dropouts, then a
+    blackout of 4 s of sim time in hold. Each side of the link waits for a frame the other
+    announced for at most the 50 ms grace, so lost frames slow the simulation down and change
+    nothing else."""
+    _link_flight(tmp_path)
 
 
 def _link_flight(tmp_path: Path) -> None:
-    tmp_path.mkdir(parents=True)
     mission = tmp_path / "long_hold.yaml"
     text = DEMO.read_text()
     assert "{type: hold, duration_s: 3}" in text
     mission.write_text(text.replace("{type: hold, duration_s: 3}", "{type: hold, duration_s: 12}"))
     blackouts = [16.0 + 1.5 * i for i in range(8)]  # 0.3 s mocap dropouts every 1.5 s of sim time
-    # in lockstep: the faults are the ones injected here, not arm states or mocap made stale by a
-    # loaded machine (CI: all 30 estimates 0.6-0.9 s after a dropout still degraded)
-    stack = Stack(tmp_path, speed=SPEED, lockstep=True, sim_args=[f"--mocap-blackout={t}:0.3" for t in blackouts])
-    relay = HeartbeatRelay(stack.api_remote, seed=7)
+    stack = Stack(tmp_path, sim_args=[f"--mocap-blackout={t}:0.3" for t in blackouts])
+    relay = LossyRelay(stack.api_remote, seed=7)
     log_path = tmp_path / "link.mcap"
     session = None
     comp: subprocess.Popen[str] | None = None
@@ -383,22 +342,16 @@ def _link_flight(tmp_path: Path) -> None:
         wait_phase(log_path, "execute", comp)
         fwd0, drop0 = relay.forwarded, relay.dropped
         relay.loss = 0.2
-        w_loss0 = time.monotonic()
         t_loss0 = clock.now()
         wait_phase(log_path, "hold", comp)
         relay.loss = 0.0
-        w_loss1 = time.monotonic()
         t_loss1 = clock.now()
         lossy = (relay.forwarded - fwd0, relay.dropped - drop0)
-        time.sleep(0.5)
+        wait_until(lambda: clock.now() - t_loss1 >= 0.5, 30, "0.5 s of sim time in hold")
         t_black0 = clock.now()
         relay.blackout = True
-        # at least 3 s of wall time and 4 s of sim time (link loss, 1.5 s, then 2 s of hold
-        # before the landing, in the vehicle's time: lockstep may run the simulation slower
-        # than real time on a loaded machine)
-        w_black0 = time.monotonic()
-        wait_until(lambda: time.monotonic() - w_black0 >= 3.0 and clock.now() - t_black0 >= 4.0, 30,
-                   "3 s of wall and 4 s of sim time in the blackout")
+        # 4 s of sim time: link loss (1.5 s), then 2 s of hold before the landing
+        wait_until(lambda: clock.now() - t_black0 >= 4.0, 60, "4 s of sim time in the blackout")
         relay.blackout = False
         t_black1 = clock.now()
         out, err = comp.communicate(timeout=240)
@@ -411,8 +364,9 @@ def _link_flight(tmp_path: Path) -> None:
         # 20 % loss through execute: the mission goes on (no landing, execute completed, tracking held)
         lost_frac = lossy[1] / max(1, sum(lossy))
         link_lost_in_loss = [t for t, m in evs if m["message"].startswith("link_lost") and t_loss0 <= t <= t_loss1]
-        # heartbeat silences the relay made (0.1 s of slack for the companion's receive thread)
-        silences = relay.silences(w_loss0 - LINK_TIMEOUT_S, w_loss1, LINK_TIMEOUT_S - 0.1)
+        # heartbeat silences longer than the link timeout, in sim time, as the companion heard them
+        hb_t = log.topic("/mavlink/heartbeat").times_s
+        silences = int(np.sum((np.diff(hb_t) > LINK_TIMEOUT_S) & (hb_t[:-1] >= t_loss0 - LINK_TIMEOUT_S) & (hb_t[:-1] <= t_loss1)))
         assert 0.15 < lost_frac < 0.25, lossy
         ph = phases(log)
         assert ph.index("execute") < ph.index("hold") < ph.index("failsafe_land"), ph
@@ -438,16 +392,15 @@ def _link_flight(tmp_path: Path) -> None:
             during = (te > t0 + 0.15) & (te < t0 + 0.3)
             soon = (te > t0 + 0.6) & (te < t0 + 0.9)
             before_next = (te > t0 + 0.6) & (te < t0 + 1.45)  # the next dropout starts at t0 + 1.5
-            if not (during.any() and soon.any()):
-                continue  # the loop was blocked meanwhile (a hold's mode change on a loaded machine)
+            assert during.any() and soon.any(), (t0, te[(te > t0) & (te < t0 + 1.0)])
             near = [(round(t, 3), m["message"]) for t, m in evs if t0 - 0.2 <= t <= t0 + 1.5]
             assert degraded[during].any(), f"no coasting in the dropout at {t0} s; events {near}"
             assert not degraded[before_next].all(), f"still degraded after the dropout at {t0} s; events {near}"
             coasted.append(t0)
             recovered_fast += [t0] if not degraded[soon].all() else []
-        assert coasted, (in_exec_drops, t_exec, t_hold)
-        # recovered within 0.3-0.6 s of mocap returning (0.1 s latency + degraded_after_s) in most
-        assert len(recovered_fast) * 2 >= len(coasted), (coasted, recovered_fast)
+        assert coasted == in_exec_drops, (in_exec_drops, coasted)
+        # recovered within 0.3-0.6 s of mocap returning (0.1 s latency + degraded_after_s)
+        assert recovered_fast == coasted, (coasted, recovered_fast)
         assert not any("mocap_lost" in m["message"] for _, m in evs), [m["message"] for _, m in evs if "mocap" in m["message"]]
 
         # 3 s blackout: link_lost within the timeout, failsafe, frozen arms, land after 2 s, regained
@@ -455,28 +408,30 @@ def _link_flight(tmp_path: Path) -> None:
         t_fs = next(t for t, m in evs if m["message"].startswith("failsafe link_lost") and t >= t_black0)
         t_fl = next(t for t, m in evs if m["message"].startswith("phase failsafe_land") and t >= t_black0)
         t_rg = next(t for t, m in evs if m["message"].startswith("link_regained") and t >= t_black0)
-        detect_wall = (t_ll - t_black0) / SPEED
+        detect_s = t_ll - t_black0
         sp = log.topic("/setpoint/joints")
         ts = sp.times_s
         frozen = (ts > t_fs) & (ts < t_black1)
         q = np.array([m["left"]["position"] + m["right"]["position"] for m in sp.messages])
         print(f"\n20 % loss in execute: {lossy[1]} of {sum(lossy)} datagrams dropped ({lost_frac:.1%}), "
-              f"link_lost events {len(link_lost_in_loss)} (heartbeat silences over {LINK_TIMEOUT_S} s through the "
-              f"relay {silences}), execute completed, left_ee_path max error "
+              f"link_lost events {len(link_lost_in_loss)} (heartbeat silences over {LINK_TIMEOUT_S} s as "
+              f"heard {silences}), execute completed, left_ee_path max error "
               f"{err_norm[in_exec].max() * 1000:.1f} mm; mocap dropouts of 0.3 s in execute: {len(coasted)} of "
-              f"{len(in_exec_drops)} seen coasting ({len(recovered_fast)} clear within 0.6 s of its end), no mocap failsafe; 3 s blackout: link_lost {t_ll - t_black0:.2f} sim s = {detect_wall:.2f} wall s "
-              f"after its start (timeout {LINK_TIMEOUT_S} wall s), failsafe_land {t_fl - t_fs:.2f} s after the "
+              f"{len(in_exec_drops)} seen coasting ({len(recovered_fast)} clear within 0.6 s of its end), no mocap failsafe; 3 s blackout: link_lost {detect_s:.2f} s "
+              f"after its start (timeout {LINK_TIMEOUT_S} s after the last heartbeat), failsafe_land {t_fl - t_fs:.2f} s after the "
               f"failsafe, link_regained {t_rg - t_black1:+.2f} s from the blackout end, arms frozen over "
               f"{frozen.sum()} joint setpoints")
         # at 20 % loss two heartbeats in a row are lost about once in 25 s: each link_lost answers a
         # silence the relay made (never more; fewer if the simulation ran slower than real time)
         assert len(link_lost_in_loss) <= silences, (link_lost_in_loss, silences)
-        assert 0.0 < detect_wall <= LINK_TIMEOUT_S + 0.5, detect_wall
-        assert t_ll <= t_fs <= t_ll + 3 * CONTROL_DT_S + 0.05
+        # the last heartbeat through came at most 1 s (its period) before the blackout (0.1 s of
+        # slack for the test's view of the clock)
+        assert LINK_TIMEOUT_S - 1.0 - 0.1 <= detect_s <= LINK_TIMEOUT_S + 0.1, detect_s
+        assert t_ll <= t_fs <= t_ll + 3 * CONTROL_DT_S + 1e-6
         assert frozen.sum() > 10
         np.testing.assert_array_equal(np.ptp(q[frozen], axis=0), np.zeros(8))
         np.testing.assert_allclose(t_fl - t_fs, RECOVER_TIMEOUT_S, atol=0.15)
-        assert t_black1 - 0.5 <= t_rg <= t_black1 + 3.0 * SPEED, (t_rg, t_black1)
+        assert t_black1 - 0.1 <= t_rg <= t_black1 + 1.0 + 0.1, (t_rg, t_black1)  # the next heartbeat
         assert any("failsafe: landing (AUTO.LAND)" in m["message"] for t, m in evs if t >= t_rg)
         assert_landed_disarmed(log)
     finally:
@@ -506,8 +461,7 @@ def test_stuck_servo_is_detected_and_fails_safe(tmp_path: Path) -> None:
     mission.write_text(text.replace(path, path + more).replace("{type: execute, duration_s: 10}",
                                                                "{type: execute, duration_s: 27}"))
     jam_s = 30.0
-    # in lockstep, so that the one failsafe is the jam's (not a load-made arms_stale before it)
-    stack = Stack(tmp_path, speed=SPEED, lockstep=True,
+    stack = Stack(tmp_path,
                   arms_args=["--stuck-joint=left:3", f"--stuck-after-s={jam_s}"])
     try:
         stack.start_arms()
@@ -607,14 +561,15 @@ def test_ground_station_takes_the_vehicle_and_the_companion_stands_down(tmp_path
 
 # ---------------------------------------------------------------------------------------------
 def test_companion_stall_past_the_offboard_timeout_takes_offboard_back(tmp_path: Path) -> None:
-    """The companion's process stops (SIGSTOP, as a stalled on-board computer) for 1.4 s of sim
-    time in execute, past PX4's COM_OF_LOSS_T (1 s): the vehicle holds by itself. That hold is
+    """Free-running (one of the smoke set: the simulator in real time on the wall clock, as a real
+    vehicle goes on without its companion). The companion's process stops (SIGSTOP, as a stalled
+    on-board computer) for 1.4 s of sim time in execute, past PX4's COM_OF_LOSS_T (1 s): the vehicle holds by itself. That hold is
     the companion's own doing, not a takeover: once it runs again it fails safe and takes OFFBOARD
-    back, either through `offboard_lost` (its setpoint stream paused) or through the mocap/arm
-    staleness failsafe that the same stall raises, whichever it sees first, and flies the mission
+    back, either through `offboard_lost` (its setpoint stream paused) or through the mocap, arm
+    or link staleness failsafe that the same stall raises, whichever it sees first, and flies the mission
     to its landing (exit 1). It never stands down."""
     log_path = tmp_path / "stall.mcap"
-    with gcs_stack(tmp_path) as (stack, relay, gcs, procs):
+    with gcs_stack(tmp_path, lockstep=False) as (stack, relay, gcs, procs):
         comp = popen(stack.companion_argv(DEMO, log_path))
         procs.append(comp)
         wait_phase(log_path, "execute", comp)
@@ -622,7 +577,7 @@ def test_companion_stall_past_the_offboard_timeout_takes_offboard_back(tmp_path:
         comp.send_signal(signal.SIGSTOP)
         t_stop = time.monotonic()
         wait_until(lambda: gcs.mode == ("AUTO.LOITER", True), 10, "PX4's offboard-loss hold")
-        time.sleep(max(0.0, 0.7 - (time.monotonic() - t_stop)))  # 1.4 s of sim time at speed 2
+        time.sleep(max(0.0, 1.4 / float(stack.speed) - (time.monotonic() - t_stop)))  # 1.4 s of sim time
         comp.send_signal(signal.SIGCONT)
         wait_until(lambda: gcs.mode == ("OFFBOARD", True), 20, "OFFBOARD again")
         out, err = comp.communicate(timeout=180)
@@ -632,11 +587,56 @@ def test_companion_stall_past_the_offboard_timeout_takes_offboard_back(tmp_path:
         evs = events(log)
         assert not any("without the companion asking" in e for e in evs), evs
         lost = [e for e in evs if e.startswith("failsafe offboard_lost")]
-        stale = [e for e in evs if e.startswith(("failsafe mocap_lost", "failsafe arms_stale"))]
+        # the stall also silences everything the companion hears: the mocap, the arm states and
+        # (1.4 s plus up to a 1 s heartbeat period over the 1.5 s link timeout) the heartbeats
+        stale = [e for e in evs if e.startswith(("failsafe mocap_lost", "failsafe arms_stale", "failsafe link_lost"))]
         assert lost or stale, "\n".join(evs)
         assert all("the setpoint stream paused" in e for e in lost), lost
         again = [e for e in evs if e.startswith(("failsafe cleared: mission resumes", "failsafe cleared: OFFBOARD again"))]
         assert again, "\n".join(evs)
         print(f"\nstall of 1.4 s (sim): recovered through {'offboard_lost' if lost else stale[0].split(':')[0]}")
         assert "land" in phases(log), phases(log)  # the mission went on to its own landing
+        assert_landed_disarmed(log)
+
+
+# ---------------------------------------------------------------------------------------------
+def test_companion_stopped_in_lockstep_stops_the_clock_and_nothing_fails(tmp_path: Path) -> None:
+    """In lockstep the same stall (SIGSTOP for 2 s of wall time, in execute) stops sim time: the
+    simulator waits at the tick the companion has not acknowledged (its peer timeout is 10 s), so
+    PX4's offboard-loss timer, the mocap and the arm states see no gap. Once it runs again the
+    mission goes on as if nothing happened: exit 0, no failsafe, every control step 10 ms after
+    the one before."""
+    log_path = tmp_path / "stopped.mcap"
+    with gcs_stack(tmp_path) as (stack, relay, gcs, procs):
+        keys = Keys(stack.namespace)
+        ticks: list[float] = []  # the sim times the clock samples carry, as published
+        session = open_session(connect=[stack.endpoint])
+        try:
+            def on_clock(sample: Any) -> None:
+                ticks.append(float(json.loads(sample.payload.to_bytes())["sim_time_s"]))
+
+            session.declare_subscriber(keys.clock, on_clock)
+            comp = popen(stack.companion_argv(DEMO, log_path))
+            procs.append(comp)
+            wait_phase(log_path, "execute", comp)
+            comp.send_signal(signal.SIGSTOP)
+            time.sleep(0.2)  # what was in flight when it stopped
+            t_stop, n_stop = max(ticks), len(ticks)
+            time.sleep(2.0)
+            t_cont, n_cont = max(ticks), len(ticks)
+            comp.send_signal(signal.SIGCONT)
+            out, err = comp.communicate(timeout=180)
+        finally:
+            session.close()
+        print(f"\nSIGSTOP for 2 s of wall time in lockstep: sim time went from {t_stop:.3f} s to {t_cont:.3f} s; "
+              f"{out.strip().splitlines()[-1] if out.strip() else ''}")
+        assert n_cont > n_stop  # the simulator was alive (held samples) all along
+        assert t_cont == t_stop, (t_stop, t_cont)
+        assert comp.returncode == 0, out + err
+        assert "Traceback" not in err
+        log = read_log(log_path)
+        assert not [e for e in events(log) if e.startswith("failsafe")], events(log)
+        assert gcs.text_time("Offboard signal lost") is None, gcs.texts
+        tasks = log.topic("/tasks").messages
+        np.testing.assert_allclose(np.diff([m["t"] for m in tasks]), CONTROL_DT_S, atol=1e-9)
         assert_landed_disarmed(log)

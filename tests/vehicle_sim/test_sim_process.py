@@ -30,7 +30,7 @@ OPTIONS = [
     "--gcs-local-port", "--gcs-remote-host", "--gcs-remote-port", "--no-gcs-link",
     "--mocap-rate-hz", "--mocap-noise-m", "--mocap-noise-rad", "--mocap-latency-s",
     "--mocap-dropout-prob", "--mocap-blackout", "--duration-s", "--lockstep", "--lockstep-peers",
-    "--lockstep-start-timeout-s", "--lockstep-peer-timeout-s",
+    "--lockstep-start-timeout-s", "--lockstep-peer-timeout-s", "--estimator-ready-s",
 ]
 
 
