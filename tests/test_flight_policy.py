@@ -7,6 +7,7 @@ import pytest
 
 from companion.control.flight import (
     OFFBOARD_PAUSE_S,
+    OWN_HOLD_WINDOW_S,
     Action,
     FlightPolicy,
     Resume,
@@ -146,3 +147,22 @@ def test_a_one_step_glitch_is_not_a_failsafe() -> None:
     for k in range(100):  # every other step bad: never two in a row
         h = Health(mocap_ok=False) if k % 2 else Health()
         assert p.step(k * DT, h, phase="execute", mode="OFFBOARD", link_ok=True).action is Action.CONTINUE
+
+
+def test_our_own_hold_taking_effect_after_the_fault_cleared_is_taken_back_not_a_takeover() -> None:
+    """The hold request went out, the fault cleared before its heartbeat confirmed it (the vehicle
+    still OFFBOARD: resume with nothing to do), then the request took effect: AUTO.LOITER within
+    OWN_HOLD_WINDOW_S of asking is ours (OFFBOARD again); later it is a takeover."""
+    p = flying()
+    run(p, 0.0, 0.5, Health())
+    held = run(p, 0.5, 0.05, Health(arms_fresh=False))
+    assert held[-1][1].action is Action.HOLD
+    p.asked_hold(0.55)
+    d = run(p, 0.55, 0.01, Health(), mode="OFFBOARD")[-1][1]
+    assert d.action is Action.RESUME and d.resume is Resume.NOTHING
+    p.entered_offboard()  # the loop saw OFFBOARD still on
+    late = p.step(0.55 + OWN_HOLD_WINDOW_S - 0.01, Health(), phase="execute", mode="AUTO.LOITER", link_ok=True)
+    assert late.action is Action.RETAKE_OWN_HOLD
+    p.entered_offboard()
+    later = p.step(0.55 + OWN_HOLD_WINDOW_S + 0.5, Health(), phase="execute", mode="AUTO.LOITER", link_ok=True)
+    assert later.action is Action.STAND_DOWN

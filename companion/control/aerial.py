@@ -71,7 +71,7 @@ from companion.control.ik import MissionIk
 from companion.control.records import SAFETY_TOLERANCE, safety_margins
 from companion.control.runner import RunResult, StepRecorder
 from companion.control.supervisor import Failsafe, Health
-from companion.control.ticks import LockstepTicks, TickClock
+from companion.control.ticks import LOCKSTEP_STALL_S, LockstepTicks, TickClock
 from companion.estimation import EstimatorConfig, StateEstimate, StateEstimator
 from companion.flightlog import FlightLogWriter
 from companion.link import CommandError, LinkError, LinkEvent, VehicleLink
@@ -403,7 +403,8 @@ class AerialRunner:
         """Take lockstep ticks up to ``next_t`` (one per control period at the simulator's clock
         period); a simulator that stopped publishing gives ticks at its speed in wall time."""
         while True:
-            tick = self.ticks.next_tick(self._tick_t)
+            # LOCKSTEP_STALL_S of silence the first time; once stalled, no more waiting per tick
+            tick = self.ticks.next_tick(self._tick_t, stall_s=0.0 if self.clock.stalled else LOCKSTEP_STALL_S)
             if tick is None:  # no clock sample for a while: the simulator stopped
                 self.clock.stalled = True
                 t = self.clock.now() + self.dt
@@ -571,7 +572,7 @@ class AerialRunner:
             return
         if self._now() < self._hold_retry_at:
             return
-        self.policy.left_offboard()  # our own mode change, not a takeover
+        self.policy.asked_hold(self._now())  # our own mode change, not a takeover
         self._hold_request = self.requests.start(ModeRequest("AUTO.LOITER", confirm_timeout_s=2.0))
 
     def _cancel_hold_request(self) -> None:
@@ -605,8 +606,22 @@ class AerialRunner:
     def _resume(self, est: StateEstimate, how: Resume) -> None:
         """The fault cleared in time: give the vehicle back to the phase (re-issue the take-off,
         or OFFBOARD again from the current pose: PX4 never re-enters it by itself)."""
+        req = self._hold_request
+        if req is not None:
+            # our AUTO.LOITER request is still out: wait for its answer (at most its 2 s
+            # confirmation, the arms frozen meanwhile) instead of cancelling it, since a request
+            # already sent may take effect after the resume (seen free-running under load: the
+            # vehicle went to AUTO.LOITER after the take-off had resumed, and hovered there)
+            nxt = self._now()
+            while not req.done:
+                self._check_stop()
+                self._freeze_arms()
+                nxt = self._tick(nxt)
+            self._hold_request = None
+            if req.error is None:
+                self.policy.vehicle_holding()
+                how = Resume.TAKEOFF_AGAIN if self.phase == "takeoff" else Resume.OFFBOARD_AGAIN
         self._hold_joints = None
-        self._cancel_hold_request()
         if how is Resume.TAKEOFF_AGAIN:
             self._run_request(takeoff_request(self._takeoff_alt_m), self._hold_home_arms)
         elif how is Resume.OFFBOARD_AGAIN:
@@ -650,8 +665,21 @@ class AerialRunner:
             nxt = self._tick(nxt)
 
     def _stream_pause_s(self) -> float:
-        """The longest pause of our setpoint stream in the last 3 s of the loop's time."""
-        return self.link.offboard.longest_pause_since(self._now() - 3.0)
+        """The longest pause of our setpoint stream in the last 3 s of the loop's time, the one
+        still going on included: a loop that was stopped (SIGSTOP, a stall) judges PX4's hold in
+        its first tick, before it has sent again, when the pause is not yet recorded; it read its
+        own offboard-loss hold as a takeover and stood down (free-running, under load)."""
+        off = self.link.offboard
+        if off.setpoint is None:
+            return 0.0
+        pause = max(off.longest_pause_since(self._now() - 3.0), off.last_sent_age_s() or 0.0)
+        if not self.lockstep:
+            # free-running, the vehicle's time goes on while this process is stopped, and the
+            # loop's clock may not show it yet in the first ticks after (its bus clock lags): the
+            # pause in wall time, at the simulator's speed (1 on a real vehicle), counts too
+            speed = max(self.bus_clock.speed, 1e-6) if self.bus_clock.is_sim else 1.0
+            pause = max(pause, off.longest_wall_pause_since(time.monotonic() - 3.0 / speed) * speed)
+        return pause
 
     def _stand_down(self, mode: str | None) -> None:
         self.policy.left_offboard()
@@ -690,6 +718,14 @@ class AerialRunner:
             self._enter_offboard_here(self._estimate())
             self._event("failsafe cleared: OFFBOARD again after the autopilot's offboard-loss hold",
                         "WARNING", "companion.failsafe")
+            return False
+        if action is Action.RETAKE_OWN_HOLD:
+            # our AUTO.LOITER request, sent before the fault cleared, took effect after the
+            # resume (free-running under load): ours, not a takeover; OFFBOARD again
+            self.policy.left_offboard()
+            self._event("our hold request (AUTO.LOITER) took effect after the failsafe had cleared: "
+                        "OFFBOARD requested again", "WARNING", "companion.failsafe")
+            self._enter_offboard_here(self._estimate())
             return False
         if action is Action.CONTINUE:
             return True

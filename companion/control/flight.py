@@ -32,6 +32,7 @@ from companion.control.supervisor import Failsafe, Health, Supervisor, Superviso
 
 __all__ = [
     "OFFBOARD_PAUSE_S",
+    "OWN_HOLD_WINDOW_S",
     "Action",
     "Decision",
     "FlightPolicy",
@@ -42,6 +43,12 @@ __all__ = [
 #: A pause in the setpoint stream this long [s of the loop's time] explains PX4's offboard-loss
 #: Hold (COM_OF_LOSS_T, 1 s by default): the companion takes OFFBOARD back instead of standing down.
 OFFBOARD_PAUSE_S = 0.5
+
+#: For this long after the companion asked for AUTO.LOITER [s of the loop's time], a vehicle
+#: found in AUTO.LOITER is our own hold taking effect (a request sent before the fault cleared and
+#: answered after it: the hold request's confirmation timeout, 2 s, plus a heartbeat period), not
+#: a takeover.
+OWN_HOLD_WINDOW_S = 3.0
 
 
 def left_offboard_by_our_pause(mode: str, stream_pause_s: float) -> bool:
@@ -59,6 +66,7 @@ class Action(StrEnum):
     LAND = "land"  #: a failsafe lasted past the recover timeout: land, final
     STAND_DOWN = "stand_down"  #: someone else took the vehicle: stop commanding it
     RETAKE_OFFBOARD = "retake_offboard"  #: PX4's offboard-loss Hold after our own pause: OFFBOARD again
+    RETAKE_OWN_HOLD = "retake_own_hold"  #: our own hold request took effect after the hold ended: OFFBOARD again
 
 
 class Resume(StrEnum):
@@ -94,6 +102,8 @@ class FlightPolicy:
     """A failsafe hold is on."""
     holding_requested: bool = False
     """Our own AUTO.LOITER was confirmed during this hold."""
+    hold_asked_s: float = float("-inf")
+    """When the companion last asked for AUTO.LOITER (loop time)."""
     supervisor: Supervisor = field(init=False)
 
     def __post_init__(self) -> None:
@@ -111,16 +121,24 @@ class FlightPolicy:
         """Our AUTO.LOITER request was confirmed."""
         self.holding_requested = True
 
+    def asked_hold(self, now_s: float) -> None:
+        """We sent an AUTO.LOITER request (it may take effect after the hold ends)."""
+        self.hold_asked_s = now_s
+        self.in_offboard = False
+
     @property
     def active(self) -> list[Failsafe]:
         return list(self.supervisor.active)
 
     # ---------------------------------------------------------------- the decision
-    def judge_mode(self, mode: str | None, *, link_ok: bool, stream_pause_s: float) -> Action | None:
+    def judge_mode(self, mode: str | None, *, link_ok: bool, stream_pause_s: float,
+                   now_s: float | None = None) -> Action | None:
         """While the companion flies in OFFBOARD (and no hold is on): a takeover, PX4's
-        offboard-loss Hold after our own pause, or nothing (None)."""
+        offboard-loss Hold after our own pause, our own late hold, or nothing (None)."""
         if not self.in_offboard or self.in_hold or not link_ok or mode is None or mode == "OFFBOARD":
             return None
+        if mode == "AUTO.LOITER" and now_s is not None and now_s - self.hold_asked_s <= OWN_HOLD_WINDOW_S:
+            return Action.RETAKE_OWN_HOLD
         if left_offboard_by_our_pause(mode, stream_pause_s):
             return Action.RETAKE_OFFBOARD
         return Action.STAND_DOWN
@@ -138,12 +156,12 @@ class FlightPolicy:
              stream_pause_s: float = 0.0) -> Decision:
         """One tick: what to do now. ``stream_pause_s``: the longest pause of our setpoint stream
         in the last 3 s [s of the loop's time]."""
-        verdict = self.judge_mode(mode, link_ok=link_ok, stream_pause_s=stream_pause_s)
+        verdict = self.judge_mode(mode, link_ok=link_ok, stream_pause_s=stream_pause_s, now_s=now_s)
         if verdict is Action.STAND_DOWN:
             self.in_offboard = False
             return Decision(Action.STAND_DOWN, mode=mode)
-        if verdict is Action.RETAKE_OFFBOARD:
-            return Decision(Action.RETAKE_OFFBOARD, mode=mode)
+        if verdict in (Action.RETAKE_OFFBOARD, Action.RETAKE_OWN_HOLD):
+            return Decision(verdict, mode=mode)
         action, new = self.supervisor.update(now_s, health)
         new_t = tuple(new)
         if action is SupervisorAction.CONTINUE:

@@ -13,9 +13,13 @@ time (:class:`TickClock`). Two sources of ticks:
 * the timer (:meth:`TickClock.sleep_until`): the sim clock of a free-running simulator (``--no-lockstep``) or
   the wall clock of a real vehicle; late ticks are counted as deadline misses.
 
-A simulator that stops publishing its clock (killed, or lockstep held for good) must still look
-like a lost link to the flight logic, so after :data:`SIM_CLOCK_STALL_S` of wall time without a
-sample the tick clock goes on at the announced speed from the last sim time (``stalled``).
+A simulator that stops publishing its clock (killed) must still look like a lost link to the
+flight logic, so after a silence the tick clock goes on at the announced speed from the last sim
+time (``stalled``): :data:`SIM_CLOCK_STALL_S` of wall time free-running, and
+:data:`LOCKSTEP_STALL_S` in lockstep. A lockstep simulator that is alive publishes a held sample
+every 50 ms even while it waits, so only a dead or hung one is silent that long: a step taken on
+the loop's own extrapolated time has no tick behind it and breaks the byte-for-byte guarantee,
+which the old 0.5 s did on a machine loaded enough to starve the simulator for half a second.
 """
 
 from __future__ import annotations
@@ -38,10 +42,13 @@ from arms.lockstep import (
     liveliness_key,
 )
 
-__all__ = ["LockstepTicks", "SIM_CLOCK_STALL_S", "TickClock"]
+__all__ = ["LOCKSTEP_STALL_S", "LockstepTicks", "SIM_CLOCK_STALL_S", "TickClock"]
 
-#: No clock sample (not even a held one) for this long [wall s]: the simulator is gone.
+#: No clock sample for this long [wall s]: a free-running simulator is gone.
 SIM_CLOCK_STALL_S = 0.5
+#: No lockstep clock sample (not even a held one) for this long [wall s]: the simulator is gone
+#: (its peer timeout, the backstop on the other side, is 10 s too).
+LOCKSTEP_STALL_S = 10.0
 
 
 class TickClock:
@@ -115,14 +122,16 @@ class LockstepTicks:
         self._last_sample_wall = -math.inf
         self.malformed = 0
         self.last_taken: float | None = None
-        self._sub = session.declare_subscriber(keys.clock, self._on_clock)
+        self._last_ack: tuple[float, bytes] | None = None
+        self._token: Any = None
+        self._session = session
         # BLOCK, not Zenoh's default DROP: a dropped ack would hold the simulator until its peer
         # timeout; and a held tick we have acked is acked again (see _on_clock)
         self._ack_pub = session.declare_publisher(keys.clock_ack(peer), express=True,
                                                   congestion_control=zenoh.CongestionControl.BLOCK)
-        self._last_ack: tuple[float, bytes] | None = None
-        self._token: Any = None
-        self._session = session
+        # last: its callback may run at once, on Zenoh's thread, and reads everything above
+        # (declared first, a sample in between raised AttributeError: _last_ack)
+        self._sub = session.declare_subscriber(keys.clock, self._on_clock)
 
     def announce(self) -> None:
         """Declare this peer's liveliness token: the simulator waits for it from now on."""
@@ -152,7 +161,7 @@ class LockstepTicks:
     def lockstep(self) -> bool:
         return self.bus.lockstep
 
-    def join(self, dt: float, *, stall_s: float = SIM_CLOCK_STALL_S) -> None:
+    def join(self, dt: float, *, stall_s: float = LOCKSTEP_STALL_S) -> None:
         """Become a lockstep peer of the simulator and leave exactly one tick to take: the one it
         holds for this loop. At sim time 0, held for its expected peers, that is tick 0. A loop
         that joins a running simulation (a companion restarted mid-flight) declares its
@@ -164,13 +173,11 @@ class LockstepTicks:
         Returns at once when no clock sample comes for ``stall_s`` (the loop then finds the
         simulator stopped)."""
         self.announce()
-        newest = self._newest_after(None, stall_s)
-        if newest is None or (newest.held and newest.sim_time_s < 1e-9):
+        newest = self._newest(stall_s)
+        # tick 0: the simulator holds it until its expected peers have acked it (its first
+        # sample is not marked held yet; waiting for a later one here deadlocked the start)
+        if newest is None or newest.sim_time_s < 1e-9:
             return
-        if newest.sim_time_s < dt - 1e-9:  # tick 0 of a simulator that does not wait for us
-            newest = self._newest_after(newest.sim_time_s, stall_s)
-            if newest is None:
-                return
         self.ack(newest.sim_time_s - dt, mavlink=None, arm_command_seq={})
         with self._cv:
             while True:
@@ -183,12 +190,12 @@ class LockstepTicks:
                     return
                 self._cv.wait(stall_s - silent)
 
-    def _newest_after(self, after_s: float | None, stall_s: float) -> ClockTick | None:
-        """Wait for a tick later than ``after_s`` (None: any); drop all but the newest, which stays
-        to be taken. None when no sample came for ``stall_s``."""
+    def _newest(self, stall_s: float) -> ClockTick | None:
+        """Wait for a tick; drop all but the newest, which stays to be taken. None when no sample
+        came for ``stall_s``."""
         with self._cv:
             while True:
-                if self._ticks and (after_s is None or self._ticks[-1].sim_time_s > after_s + 1e-9):
+                if self._ticks:
                     while len(self._ticks) > 1:
                         self._ticks.popleft()
                     return self._ticks[-1]
@@ -197,7 +204,7 @@ class LockstepTicks:
                     return None
                 self._cv.wait(stall_s - silent)
 
-    def next_tick(self, after_s: float | None, *, stall_s: float = SIM_CLOCK_STALL_S) -> ClockTick | None:
+    def next_tick(self, after_s: float | None, *, stall_s: float = LOCKSTEP_STALL_S) -> ClockTick | None:
         """The first tick later than ``after_s`` (None: any), waiting for it; None when no clock
         sample at all came for ``stall_s`` of wall time (the simulator stopped)."""
         with self._cv:

@@ -103,6 +103,11 @@ class OffboardStream:
         #: setpoints sent (the newest 64): a pause longer than PX4's COM_OF_LOSS_T explains its
         #: offboard-loss failsafe (see :meth:`longest_pause_since`)
         self.pauses: deque[tuple[float, float]] = deque(maxlen=64)
+        #: the same on the wall clock (monotonic s): a stopped process (SIGSTOP, a stall) pauses
+        #: the stream in wall time, which a free-running simulator's sim time follows while the
+        #: loop's own clock may not show it yet when the loop runs again
+        self.wall_pauses: deque[tuple[float, float]] = deque(maxlen=64)
+        self._last_sent_wall: float | None = None
         self._last_report_s = -math.inf
 
     # ------------------------------------------------------------------ setpoints
@@ -204,6 +209,11 @@ class OffboardStream:
             if last is not None and now - last > 0.05:
                 self.pauses.append((now, now - last))
             self._last_sent_s = now
+            wall = time.monotonic()
+            last_wall = self._last_sent_wall
+            if last_wall is not None and wall - last_wall > 0.05:
+                self.wall_pauses.append((wall, wall - last_wall))
+            self._last_sent_wall = wall
         return ok
 
     def keep_alive(self) -> bool:
@@ -221,6 +231,13 @@ class OffboardStream:
         """The longest pause between two setpoints sent that ended after time ``since_s`` of
         :attr:`time_source` (0 if none over 50 ms)."""
         return max((gap for end, gap in list(self.pauses) if end >= since_s), default=0.0)
+
+    def longest_wall_pause_since(self, since_wall_s: float) -> float:
+        """The longest pause between two setpoints sent, in wall seconds, that ended after the
+        monotonic time ``since_wall_s``, or the one still going on (0 if none over 50 ms)."""
+        done = max((gap for end, gap in list(self.wall_pauses) if end >= since_wall_s), default=0.0)
+        last = self._last_sent_wall
+        return max(done, 0.0 if last is None else time.monotonic() - last)
 
     def _run(self) -> None:
         period = 1.0 / self.rate_hz

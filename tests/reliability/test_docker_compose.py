@@ -169,7 +169,7 @@ def test_mavlink_ports_agree_with_the_cli_defaults(compose) -> None:
     for opt in ("api_local_port", "api_remote_port", "gcs_local_port", "gcs_remote_port"):
         assert sim[opt] == sim_defaults[opt], f"vehicle-sim --{opt.replace('_', '-')}"
     assert (sim["api_local_port"], sim["api_remote_port"], sim["gcs_local_port"]) == (14580, 14540, 18570)
-    assert sim["speed"] == 1.0 and not sim["no_zenoh"] and not sim["no_gcs_link"]
+    assert float(sim["speed"]) == 1.0 and not sim["no_zenoh"] and not sim["no_gcs_link"]
     # It sends the API link to the companion service, where the companion listens.
     assert sim["api_remote_host"] == "companion"
     url = parse_link_url(comp["mavlink"])

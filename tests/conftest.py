@@ -1,0 +1,23 @@
+"""Suite-wide collection rules.
+
+`make test` runs the suite on two pytest-xdist workers (``-n 2 --dist loadgroup``). Tests that
+share a module- or session-scoped fixture (a flight of a paper mission judged by several tests, a
+simulator started once for a module) are kept on one worker, so the fixture is built once; every
+other test goes to whichever worker is free. In lockstep the stack's flights do not depend on how
+the machine schedules them, so two at once only make each slower.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        shared = any(d.scope in ("module", "package", "session")
+                     for defs in info.name2fixturedefs.values() for d in defs)
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::", 1)[0]))
