@@ -166,3 +166,19 @@ def test_our_own_hold_taking_effect_after_the_fault_cleared_is_taken_back_not_a_
     p.entered_offboard()
     later = p.step(0.55 + OWN_HOLD_WINDOW_S + 0.5, Health(), phase="execute", mode="AUTO.LOITER", link_ok=True)
     assert later.action is Action.STAND_DOWN
+
+
+def test_px4_hold_of_a_link_loss_seen_after_the_resume_is_taken_back() -> None:
+    """A link loss holds; the link returns, the failsafe clears with the last heartbeat still
+    OFFBOARD; the next heartbeat shows PX4's own offboard-loss Hold of that loss: ours to take
+    back within OWN_HOLD_WINDOW_S, a takeover after it."""
+    p = flying()
+    run(p, 0.0, 0.5, Health())
+    assert run(p, 0.5, 0.1, Health(link_ok=False), link_ok=False)[-1][1].action is Action.HOLD
+    d = run(p, 0.6, 0.01, Health(), mode="OFFBOARD")[-1][1]
+    assert d.action is Action.RESUME and d.resume is Resume.NOTHING
+    p.entered_offboard()
+    assert p.step(0.62, Health(), phase="execute", mode="AUTO.LOITER", link_ok=True).action is Action.RETAKE_OWN_HOLD
+    p.entered_offboard()
+    assert p.step(0.61 + OWN_HOLD_WINDOW_S + 0.1, Health(), phase="execute", mode="AUTO.LOITER",
+                  link_ok=True).action is Action.STAND_DOWN

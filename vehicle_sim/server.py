@@ -294,7 +294,8 @@ class SimServer:
         self._lockstep_started = False  # the start barrier (expected peers) has passed
         self._mocap_seq: int | None = None  # seq of the newest mocap sample published
         self._arm_seq: dict[str, int] = {}  # side -> newest arm-state seq drained
-        self._mav_out_of_sync: set[tuple[int, int]] = set()  # senders not waited for (a lost frame)
+        # senders not waited for since a wait for their frame expired -> the seq given up on
+        self._mav_out_of_sync: dict[tuple[int, int], int] = {}
         self.lockstep_wait_s = 0.0  # wall time spent held at barriers by a peer [s]
         self.lockstep_longest_wait_s = 0.0  # the longest single barrier wait [s]
         self.lockstep_longest_wait_peer = ""  # the peer it waited for last then
@@ -689,10 +690,15 @@ class SimServer:
                 reached = seq8_reached(self.mavlink.rx_seq.get(sender), seq)
                 seen = examined.get(name)
                 if seen is None or seen[0] != p.acks:  # the moment this ack is examined
-                    if sender in self._mav_out_of_sync:
+                    gave_up = self._mav_out_of_sync.get(sender)
+                    if gave_up is not None and (reached or seq8_reached(self.mavlink.rx_seq.get(sender), gave_up)):
+                        # back in sync: the frame given up on has come or been passed (it was
+                        # late, or lost with the link flowing again); only a sender still
+                        # silent is not waited for
+                        del self._mav_out_of_sync[sender]
+                        gave_up = None
+                    if gave_up is not None:
                         mode = "ok" if reached else "skip"
-                        if reached:
-                            self._mav_out_of_sync.discard(sender)  # back in sync
                     else:
                         mode = "ok" if reached else "wait"
                     examined[name] = (p.acks, mode)
@@ -703,7 +709,7 @@ class SimServer:
                 grace_end = p.ack_wall + MAVLINK_GRACE_S
                 if now >= grace_end:  # the frame was lost: stop waiting for this sender
                     self.lockstep_counters["mavlink_grace_expired"] += 1
-                    self._mav_out_of_sync.add(sender)
+                    self._mav_out_of_sync[sender] = seq
                     examined[name] = (p.acks, "skip")
                     continue
                 if blocker is None:

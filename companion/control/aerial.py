@@ -720,11 +720,13 @@ class AerialRunner:
                         "WARNING", "companion.failsafe")
             return False
         if action is Action.RETAKE_OWN_HOLD:
-            # our AUTO.LOITER request, sent before the fault cleared, took effect after the
-            # resume (free-running under load): ours, not a takeover; OFFBOARD again
+            # a hold that is ours, seen after the failsafe cleared: our AUTO.LOITER request taking
+            # effect late, or PX4's offboard-loss Hold of the link loss just ended (its heartbeat
+            # came after the resume): not a takeover; OFFBOARD again
             self.policy.left_offboard()
-            self._event("our hold request (AUTO.LOITER) took effect after the failsafe had cleared: "
-                        "OFFBOARD requested again", "WARNING", "companion.failsafe")
+            self._event("the vehicle holds (AUTO.LOITER) after the failsafe cleared: our own hold request "
+                        "or PX4's offboard-loss hold of the link loss; OFFBOARD requested again", "WARNING",
+                        "companion.failsafe")
             self._enter_offboard_here(self._estimate())
             return False
         if action is Action.CONTINUE:

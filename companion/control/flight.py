@@ -66,7 +66,7 @@ class Action(StrEnum):
     LAND = "land"  #: a failsafe lasted past the recover timeout: land, final
     STAND_DOWN = "stand_down"  #: someone else took the vehicle: stop commanding it
     RETAKE_OFFBOARD = "retake_offboard"  #: PX4's offboard-loss Hold after our own pause: OFFBOARD again
-    RETAKE_OWN_HOLD = "retake_own_hold"  #: our own hold request took effect after the hold ended: OFFBOARD again
+    RETAKE_OWN_HOLD = "retake_own_hold"  #: a hold of ours seen after the failsafe cleared (our late AUTO.LOITER, PX4's offboard-loss Hold of a link loss): OFFBOARD again
 
 
 class Resume(StrEnum):
@@ -104,6 +104,10 @@ class FlightPolicy:
     """Our own AUTO.LOITER was confirmed during this hold."""
     hold_asked_s: float = float("-inf")
     """When the companion last asked for AUTO.LOITER (loop time)."""
+    link_resumed_s: float = float("-inf")
+    """When a hold that included a link loss last ended (loop time): PX4's own offboard-loss Hold
+    of that loss may show only in the heartbeats that follow."""
+    _hold_had_link_loss: bool = False
     supervisor: Supervisor = field(init=False)
 
     def __post_init__(self) -> None:
@@ -137,7 +141,8 @@ class FlightPolicy:
         offboard-loss Hold after our own pause, our own late hold, or nothing (None)."""
         if not self.in_offboard or self.in_hold or not link_ok or mode is None or mode == "OFFBOARD":
             return None
-        if mode == "AUTO.LOITER" and now_s is not None and now_s - self.hold_asked_s <= OWN_HOLD_WINDOW_S:
+        if mode == "AUTO.LOITER" and now_s is not None and (
+                now_s - self.hold_asked_s <= OWN_HOLD_WINDOW_S or now_s - self.link_resumed_s <= OWN_HOLD_WINDOW_S):
             return Action.RETAKE_OWN_HOLD
         if left_offboard_by_our_pause(mode, stream_pause_s):
             return Action.RETAKE_OFFBOARD
@@ -168,6 +173,9 @@ class FlightPolicy:
             if not self.in_hold:
                 return Decision(Action.CONTINUE, new_t)
             self.in_hold = False
+            if self._hold_had_link_loss:
+                self.link_resumed_s = now_s
+            self._hold_had_link_loss = False
             resume = self.resume_action(phase, mode)
             self.holding_requested = False
             if resume is None:
@@ -176,6 +184,7 @@ class FlightPolicy:
             return Decision(Action.RESUME, new_t, resume=resume, mode=mode)
         if action is SupervisorAction.HOLD:
             self.in_hold = True
+            self._hold_had_link_loss = self._hold_had_link_loss or Failsafe.LINK_LOST in self.supervisor.active
             return Decision(Action.HOLD, new_t, mode=mode)
         self.in_hold = True
         self.in_offboard = False

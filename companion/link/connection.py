@@ -247,6 +247,7 @@ class MavlinkConnection:
         self.threaded = bool(threaded)
         self._last_seq_from: dict[tuple[int, int], int] = {}
         self._in_sync = True
+        self._gave_up_seq: int | None = None  # the announced frame last waited for in vain
         self.sync_grace_expired = 0
         self._next_heartbeat_s: float | None = None
 
@@ -399,17 +400,26 @@ class MavlinkConnection:
         if until_seq is None:
             return n
         vehicle = self.vehicle_ids
-        if seq8_reached(self._last_seq_from.get(vehicle), until_seq):
+        last = self._last_seq_from.get(vehicle)
+        if seq8_reached(last, until_seq):
             self._in_sync = True
             return n
         if not self._in_sync:
-            return n
+            # out of sync since a wait expired: in sync again once the frame given up on has come
+            # (or been passed), i.e. it was late rather than lost and the link is flowing; then
+            # this tick's frame is waited for again. Only a link still silent is not waited for
+            # (the old rule, "in sync when a tick finds its frame already there", never came back
+            # through a relay slower than the grace: every later frame was late too)
+            if self._gave_up_seq is None or not seq8_reached(last, self._gave_up_seq):
+                return n
+            self._in_sync = True
         deadline = time.monotonic() + grace_s
         fd = getattr(conn, "fd", None)
         while not seq8_reached(self._last_seq_from.get(vehicle), until_seq):
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 self._in_sync = False
+                self._gave_up_seq = until_seq
                 self.sync_grace_expired += 1
                 break
             if fd is not None:

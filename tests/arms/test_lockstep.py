@@ -97,8 +97,15 @@ class Lockstep:
         """An arm command as the companion's ArmClient sends it."""
         self._cmd_pubs[side].put(encode_json(ArmCommand(seq, stamp, tuple(position), velocity).to_json()))
 
+    def distinct_acks(self) -> int:
+        """Acks received, a held repeat's re-ack (the same bytes again) not counted."""
+        with self._lock:
+            acks = list(self.acks)
+        return sum(1 for i, a in enumerate(acks) if i == 0 or a != acks[i - 1])
+
     def wait_acks(self, n: int, timeout: float = 10.0) -> list[bytes]:
-        _wait(lambda: len(self.acks) >= n, timeout, f"{n} acks")
+        # distinct ones: counting a re-ack let the test go on before the tick's own ack came
+        _wait(lambda: self.distinct_acks() >= n, timeout, f"{n} acks")
         with self._lock:
             return list(self.acks)
 
@@ -159,6 +166,7 @@ def test_one_ack_per_tick_naming_the_states_stamped_at_it(lockstep, rate_hz):
         h.wait_acks(k)
     h.tick(ticks[-1], held=True)
     _wait(lambda: h.emu.stats()["lockstep_repeated_ticks"] == n // 4 + 1, what="the last repeat")
+    h.wait_acks(n)  # every tick's own ack in (a re-ack no longer stands for one)
     states, raw = h.received()
     # one ack per tick; a held repeat of the tick just acked is acked again, byte for byte (an
     # ack lost on the way must not hold the simulator)
