@@ -11,7 +11,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import orjson
 import pytest
+from mcap.reader import NonSeekingReader
 
 from arms.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
@@ -245,12 +247,22 @@ def test_link_loss_fails_safe(tmp_path: Path) -> None:
 
 
 def _in_phase(log_path: Path, phase: str) -> bool:
+    """Whether the log being written has reached ``phase``: only its /events are read (read_log
+    of the whole growing log, every 0.25 s, held this process's GIL ~0.45 s per call and starved
+    the tests' UDP relay thread beside it: datagrams seconds late, a link lost that no test had
+    cut)."""
     if not log_path.exists() or log_path.stat().st_size < 1000:
         return False
+    want = f"phase {phase}"
     try:
-        return phase in phases(read_log(log_path))
-    except Exception:  # noqa: BLE001 - the file is being written
-        return False
+        with open(log_path, "rb") as fh:
+            for _schema, _channel, message in NonSeekingReader(fh).iter_messages(topics=["/events"]):
+                text = orjson.loads(message.data).get("message", "")
+                if text == want or text.startswith(want + ":"):
+                    return True
+    except Exception:  # noqa: BLE001 - the file is being written: its end is cut
+        pass
+    return False
 
 
 def test_bad_mission_is_refused_and_nothing_flies(tmp_path: Path) -> None:
