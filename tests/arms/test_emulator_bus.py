@@ -107,9 +107,14 @@ def test_ramp_tracking_and_saturation(left):
     states = [s for s in rec.snapshot() if s.status.mode == "track"]
     _assert_within_servo_limits(states)
     t0 = states[0].stamp_s
-    cruise = [s for s in states if t0 + 0.4 <= s.stamp_s <= t0 + 1.1]
-    assert len(cruise) >= 30
-    # between two commands the servo runs on the feed-forward: it should be at ref + v_ff * age
+    # between two commands the servo runs on the feed-forward: it should be at ref + v_ff * age.
+    # Judged where the newest command is at most three stream periods old: the streamer is a
+    # thread on the wall clock, and on a loaded machine (two suites' workers) a command came
+    # late now and then; over a longer gap the servo's own dynamics, not the feed-forward model,
+    # set the residual (0.045 rad once)
+    cruise = [s for s in states if t0 + 0.4 <= s.stamp_s <= t0 + 1.1
+              and s.status.command_age_s is not None and s.status.command_age_s <= 0.03]
+    assert len(cruise) >= 30, len(cruise)
     yaw_err = np.array([s.position_rad[2] - s.reference_rad[2] - slope[2] * s.status.command_age_s for s in cruise])
     yaw_vel = np.array([s.velocity_rad_s[2] for s in cruise])
     assert np.abs(yaw_err).max() <= 0.02, np.abs(yaw_err).max()

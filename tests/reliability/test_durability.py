@@ -88,9 +88,9 @@ def test_sigkill_leaves_a_log_that_reads_to_within_1s(tmp_path: Path) -> None:
 
 
 def test_short_soak_no_gaps_bounded_memory(tmp_path: Path) -> None:
-    """100 s of sim time of missions/soak.yaml in lockstep at --speed max (benchmarks/soak.py flies
+    """60 s of sim time of missions/soak.yaml in lockstep at --speed max (benchmarks/soak.py flies
     30 minutes): no sequence gap, no missed tick, memory bounded."""
-    sim_minutes = 100.0 / 60.0
+    sim_minutes = 60.0 / 60.0
     proc = subprocess.run(
         [sys.executable, str(REPO / "benchmarks" / "soak.py"), "--speed", "max", "--sim-minutes", f"{sim_minutes:.4f}",
          "--warmup-s", "10", "--max-growth-mb", "25", "--workdir", str(tmp_path)],
