@@ -11,12 +11,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import orjson
 import pytest
-from mcap.reader import NonSeekingReader
 
 from arms.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
+from companion.flightlog.reader import _decode_chunk, _resync
 
 from .stack import BIN, REPO, LossyRelay, Stack, stop
 
@@ -247,21 +246,29 @@ def test_link_loss_fails_safe(tmp_path: Path) -> None:
 
 
 def _in_phase(log_path: Path, phase: str) -> bool:
-    """Whether the log being written has reached ``phase``: only its /events are read (read_log
-    of the whole growing log, every 0.25 s, held this process's GIL ~0.45 s per call and starved
-    the tests' UDP relay thread beside it: datagrams seconds late, a link lost that no test had
-    cut)."""
+    """Whether the log being written has reached ``phase``: its chunks are decompressed and the
+    raw message bytes searched for the phase event, nothing decoded. (``read_log`` of the whole
+    growing log, every 0.25 s, held this process's GIL ~0.45 s a call and starved the tests'
+    UDP relay thread beside it: datagrams seconds late, a link lost that no test had cut.)"""
     if not log_path.exists() or log_path.stat().st_size < 1000:
         return False
-    want = f"phase {phase}"
-    try:
-        with open(log_path, "rb") as fh:
-            for _schema, _channel, message in NonSeekingReader(fh).iter_messages(topics=["/events"]):
-                text = orjson.loads(message.data).get("message", "")
-                if text == want or text.startswith(want + ":"):
-                    return True
-    except Exception:  # noqa: BLE001 - the file is being written: its end is cut
-        pass
+    data = log_path.read_bytes()
+    want = f'"message":"phase {phase}'.encode()
+    pos = _resync(data, 0)
+    while pos is not None:
+        got = _decode_chunk(data, pos)
+        if got is None:
+            pos = _resync(data, pos + 1)
+            continue
+        records, end = got
+        for r in records:
+            raw = getattr(r, "data", None)
+            if raw is None:
+                continue
+            k = bytes(raw).find(want)
+            if k >= 0 and bytes(raw)[k + len(want): k + len(want) + 1] in (b'"', b":"):
+                return True
+        pos = _resync(data, end)
     return False
 
 
