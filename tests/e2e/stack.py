@@ -143,7 +143,24 @@ class LossyRelay:
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
-    def _drop(self) -> bool:
+    #: random loss (``loss``) spares the vehicle's HEARTBEATs (a blackout still drops them)
+    spare_heartbeats: bool = False
+
+    @staticmethod
+    def carries_vehicle_heartbeat(data: bytes) -> bool:
+        """Whether a datagram holds a MAVLink 2 HEARTBEAT of system 1, component 1."""
+        i = 0
+        while i + 12 <= len(data) and data[i] == 0xFD:
+            n, incompat = data[i + 1], data[i + 2]
+            if data[i + 5] == 1 and data[i + 6] == 1 and data[i + 7 : i + 10] == b"\x00\x00\x00":
+                return True
+            i += 12 + n + (13 if incompat & 1 else 0)
+        return False
+
+    def _drop(self, data: bytes = b"", *, from_vehicle: bool = False) -> bool:
+        if not self.blackout and self.spare_heartbeats and from_vehicle and self.carries_vehicle_heartbeat(data):
+            self.forwarded += 1
+            return False
         if self.blackout or (self.loss > 0 and self.rng.random() < self.loss):
             self.dropped += 1
             return True
@@ -157,7 +174,7 @@ class LossyRelay:
                 data, addr = s.recvfrom(65535)
                 if s is self.sock:
                     self.vehicle_addr = addr
-                    if not self._drop():
+                    if not self._drop(data, from_vehicle=True):
                         self.out.sendto(data, self.companion)
                         self.on_vehicle_datagram_forwarded(data)
                 else:

@@ -322,6 +322,11 @@ def _link_flight(tmp_path: Path) -> None:
     blackouts = [16.0 + 1.5 * i for i in range(8)]  # 0.3 s mocap dropouts every 1.5 s of sim time
     stack = Stack(tmp_path, sim_args=[f"--mocap-blackout={t}:0.3" for t in blackouts])
     relay = LossyRelay(stack.api_remote, seed=7)
+    # The 20 % loss takes every datagram but the vehicle's 1 Hz heartbeats: one lost heartbeat is
+    # a 2 s silence, past the 1.5 s link timeout, and three in a row (0.8 % a second) land the
+    # vehicle before the blackout this flight is for (seen in a fresh clone). The heartbeat
+    # silences themselves are the blackout's case, below, and tests/e2e's.
+    relay.spare_heartbeats = True
     log_path = tmp_path / "link.mcap"
     session = None
     comp: subprocess.Popen[str] | None = None
