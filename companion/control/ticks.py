@@ -179,23 +179,14 @@ class LockstepTicks:
         if newest is None or newest.sim_time_s < 1e-9:
             return
         self.ack(newest.sim_time_s - dt, mavlink=None, arm_command_seq={})
-        with self._cv:
-            while True:
-                if self._ticks and self._ticks[-1].held:
-                    while len(self._ticks) > 1:
-                        self._ticks.popleft()
-                    return
-                silent = time.monotonic() - self._last_sample_wall
-                if silent >= stall_s:
-                    return
-                self._cv.wait(stall_s - silent)
+        self._newest(stall_s, held=True)
 
-    def _newest(self, stall_s: float) -> ClockTick | None:
-        """Wait for a tick; drop all but the newest, which stays to be taken. None when no sample
-        came for ``stall_s``."""
+    def _newest(self, stall_s: float, *, held: bool = False) -> ClockTick | None:
+        """Wait for a tick (``held``: until the newest is a held sample); drop all but the newest,
+        which stays to be taken. None when no sample came for ``stall_s``."""
         with self._cv:
             while True:
-                if self._ticks:
+                if self._ticks and (self._ticks[-1].held or not held):
                     while len(self._ticks) > 1:
                         self._ticks.popleft()
                     return self._ticks[-1]
