@@ -18,7 +18,7 @@ from typing import Annotated
 
 import typer
 
-from arms.bus import DEFAULT_NAMESPACE, BusConfigError
+from aerial_interfaces.bus import DEFAULT_NAMESPACE, BusConfigError
 
 app = typer.Typer(add_completion=False, help="Dual-arm smart-servo emulator on the Zenoh arm bus.")
 
@@ -79,7 +79,7 @@ def emulate(
         _usage_error(str(exc).replace("ServoParams.latency_s", "--latency-s"))
         return
 
-    from arms.bus import build_config
+    from aerial_interfaces.bus import build_config
 
     listen = default_listen(zenoh_listen or [], zenoh_connect or [], zenoh_config)
     try:

@@ -1,15 +1,15 @@
 """The dual-arm servo emulator: two :class:`arms.servo.ServoChain` behind the Zenoh arm bus.
 
-What it does, per arm (keys from :class:`arms.bus.Keys`):
+What it does, per arm (keys from :class:`aerial_interfaces.bus.Keys`):
 
 * subscribes to ``{ns}/arms/{side}/command``; every payload reaches the servos after the bus
   latency (``ServoParams.latency_s`` plus ``--added-latency-s``), where it is validated
-  (:func:`arms.protocol.decode_command`) and its ``seq`` checked: malformed payloads, NaN or
+  (:func:`aerial_interfaces.arm_protocol.decode_command`) and its ``seq`` checked: malformed payloads, NaN or
   infinite values, wrong joint counts and stale sequence numbers (``seq`` not above the last
   accepted one) are dropped, counted and reported in ``status``; out-of-range positions and
   speeds are clamped at the stops and flagged. After a watchdog hold, a command with any ``seq``
   starts a new stream (the companion may have restarted);
-* watchdog: no valid command for :data:`arms.protocol.WATCHDOG_TIMEOUT_S` and the servos hold
+* watchdog: no valid command for :data:`aerial_interfaces.arm_protocol.WATCHDOG_TIMEOUT_S` and the servos hold
   where they stop, ``status.watchdog`` true and ``status.mode`` ``"hold"``;
 * publishes ``{ns}/arms/{side}/state`` at ``rate_hz`` on the emulator's clock: the simulator's
   ``{ns}/clock`` when it is published (the model is stepped on sim time, so it keeps up at any
@@ -19,7 +19,7 @@ What it does, per arm (keys from :class:`arms.bus.Keys`):
 Faults (seeded with ``seed``): stuck joints (from ``stuck_after_s`` on), a fraction of command and
 state messages dropped in transport, added command latency.
 
-Lockstep (:mod:`arms.lockstep`): while the clock samples say ``"lockstep": true`` the loop is
+Lockstep (:mod:`aerial_interfaces.lockstep`): while the clock samples say ``"lockstep": true`` the loop is
 driven by the simulator's ticks instead of a timer. For each new tick ``t`` (a held sample with a
 new ``t`` is a tick; a repeated ``t`` is not) it
 
@@ -53,7 +53,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from arms.bus import (
+from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_NAMESPACE,
     Clock,
@@ -62,7 +62,7 @@ from arms.bus import (
     decode_json_object,
     validate_namespace,
 )
-from arms.lockstep import (
+from aerial_interfaces.lockstep import (
     ARMS_EMULATOR_PEER,
     COMPANION_PEER,
     ClockTick,
@@ -71,7 +71,7 @@ from arms.lockstep import (
     encode_turn_ack,
     liveliness_key,
 )
-from arms.protocol import (
+from aerial_interfaces.arm_protocol import (
     COUNTER_NAMES,
     HOME_POSITION_RAD,
     JOINT_NAMES,
@@ -111,7 +111,7 @@ _GRID_EPS = 1e-6
 
 
 class _LoopClock(Clock):
-    """:class:`arms.bus.Clock` that also tells the loop how long to sleep until a time is reached."""
+    """:class:`aerial_interfaces.bus.Clock` that also tells the loop how long to sleep until a time is reached."""
 
     @property
     def sample_time_s(self) -> float | None:
@@ -499,7 +499,7 @@ class ArmEmulator:
     def _encode_state(self, arm: _Arm) -> bytes:
         """``self._state(arm).encode()``, byte for byte, without the dataclasses and the generic encoder.
 
-        The payload is written with the formatting ``arms.bus.encode_json`` uses (``json.dumps``
+        The payload is written with the formatting ``aerial_interfaces.bus.encode_json`` uses (``json.dumps``
         with separators ``","`` and ``":"``, ASCII only): floats by ``repr``, the constant fields
         pre-encoded, the last error message re-encoded only when it changes. A non-finite number
         (which the model never produces) goes through the reference path, which refuses it.
@@ -811,7 +811,7 @@ class ArmEmulator:
 
 def default_listen(listen: Sequence[str], connect: Sequence[str], config_file: str | None) -> list[str]:
     """With no Zenoh option at all, listen on tcp/127.0.0.1:7447 (where the other processes connect)."""
-    from arms.bus import DEFAULT_ARMS_ENDPOINT
+    from aerial_interfaces.bus import DEFAULT_ARMS_ENDPOINT
 
     if not listen and not connect and config_file is None:
         return [DEFAULT_ARMS_ENDPOINT]

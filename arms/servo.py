@@ -29,7 +29,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 
-from arms.protocol import N_JOINTS, JointLimit
+from aerial_interfaces.arm_protocol import N_JOINTS, JointLimit
 
 __all__ = ["ServoChain", "ServoParams"]
 
@@ -88,7 +88,7 @@ def _same_zero(a: float, b: float) -> bool:
 class ServoChain:
     """The four servos of one arm. Not thread-safe: the owner serializes the calls.
 
-    Positions in rad, speeds in rad/s, time in s, lists in :data:`arms.protocol.JOINT_NAMES` order.
+    Positions in rad, speeds in rad/s, time in s, lists in :data:`aerial_interfaces.arm_protocol.JOINT_NAMES` order.
     """
 
     def __init__(

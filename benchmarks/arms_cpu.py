@@ -5,7 +5,7 @@ process the way the stack does:
 
 * a clock publisher on ``{ns}/clock``: ``{"sim_time_s", "speed", "seq"}`` every 10 ms of sim time
   (the payload of ``vehicle_sim.clock.ClockPublisher``), paced at ``speed`` x the wall clock;
-* a command publisher per arm at 100 Hz of sim time (``arms.protocol.ArmCommand`` payloads with a
+* a command publisher per arm at 100 Hz of sim time (``aerial_interfaces.arm_protocol.ArmCommand`` payloads with a
   sim-time stamp, a slow sine around the home pose and its velocity feed-forward).
 
 After a warm-up (the emulator has switched to the sim clock), it reads the emulator's user+system
@@ -30,8 +30,8 @@ import threading
 import time
 import uuid
 
-from arms.bus import ARM_SIDES, Keys, encode_json, open_session
-from arms.protocol import HOME_POSITION_RAD, decode_state
+from aerial_interfaces.bus import ARM_SIDES, Keys, encode_json, open_session
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state
 
 CLOCK_PERIOD_S = 0.01
 """Sim time between clock samples and between the commands of one arm [s] (100 Hz)."""

@@ -50,7 +50,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from arms.bus import Clock, Keys, PayloadError, open_session  # noqa: E402
+from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session  # noqa: E402
 from companion.control.procs import ManagedProcess, console_script, free_port  # noqa: E402
 
 #: Topics written once per control step in execute and hold.

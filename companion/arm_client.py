@@ -1,6 +1,6 @@
 """The companion's side of the arm bus: joint references out, joint states in, health checks.
 
-:class:`ArmClient` publishes :class:`arms.protocol.ArmCommand` on ``{ns}/arms/{side}/command``
+:class:`ArmClient` publishes :class:`aerial_interfaces.arm_protocol.ArmCommand` on ``{ns}/arms/{side}/command``
 (an increasing ``seq`` per side, ``stamp`` on the clock), subscribes to
 ``{ns}/arms/{side}/state``, and tells for each arm:
 
@@ -12,7 +12,7 @@
 * the latest joint positions [rad] and velocities [rad/s], read thread-safely;
 * how many state payloads were malformed (dropped; the message of the last one is kept).
 
-Times are on the given :class:`arms.bus.Clock` (sim time when the simulator publishes one), so
+Times are on the given :class:`aerial_interfaces.bus.Clock` (sim time when the simulator publishes one), so
 the 200 ms mean 200 ms of sim time at any ``--speed``.
 """
 
@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
-from arms.bus import (
+from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_NAMESPACE,
     Clock,
@@ -35,7 +35,7 @@ from arms.bus import (
     PayloadError,
     encode_json,
 )
-from arms.protocol import (
+from aerial_interfaces.arm_protocol import (
     N_JOINTS,
     WATCHDOG_TIMEOUT_S,
     ArmCommand,

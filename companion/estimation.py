@@ -29,7 +29,7 @@ the last one, an innovation far outside the covariance) are dropped and counted 
 :class:`EstimatorStats`; none reaches the filter.
 
 Time: every ``t_s`` is on one clock, the simulation clock when there is one
-(:class:`arms.bus.Clock`); mocap stamps are on it by definition.
+(:class:`aerial_interfaces.bus.Clock`); mocap stamps are on it by definition.
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ from filterpy.kalman import KalmanFilter
 from filterpy.kalman import predict as kf_predict
 from numpy.typing import NDArray
 
-from arms.bus import PayloadError, decode_json_object, finite_float, finite_vector
-from companion.frames import euler_zyx_to_quat, quat_to_euler_zyx, quat_to_matrix
+from aerial_interfaces.bus import PayloadError, decode_json_object, finite_float, finite_vector
+from aerial_interfaces.frames import euler_zyx_to_quat, quat_to_euler_zyx, quat_to_matrix
 
 __all__ = [
     "EstimatorConfig",
@@ -175,7 +175,7 @@ class MocapSample:
 
 
 def parse_mocap_payload(payload: bytes | bytearray | memoryview, key: str = "mocap/pose") -> MocapSample:
-    """Decode and validate a ``{ns}/mocap/pose`` payload; raise :class:`arms.bus.PayloadError`
+    """Decode and validate a ``{ns}/mocap/pose`` payload; raise :class:`aerial_interfaces.bus.PayloadError`
     naming the field otherwise."""
     obj = decode_json_object(payload, key)
     seq = obj.get("seq")
@@ -261,7 +261,7 @@ class StateEstimator:
 
     Args:
         config: tuning and timeouts.
-        clock: the time source (an :class:`arms.bus.Clock` or anything with ``now()`` [s]),
+        clock: the time source (an :class:`aerial_interfaces.bus.Clock` or anything with ``now()`` [s]),
             used when a ``t_s``/``now_s`` argument is omitted.
         on_event: ``on_event(kind, message, level)`` on degraded/lost/recovered transitions and
             re-initialisations (for the flight log's ``/events``).
@@ -488,7 +488,7 @@ class StateEstimator:
 
     @staticmethod
     def _quat(R: NDArray[np.float64]) -> NDArray[np.float64]:
-        from companion.frames import matrix_to_quat
+        from aerial_interfaces.frames import matrix_to_quat
 
         return matrix_to_quat(R)
 

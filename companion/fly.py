@@ -62,7 +62,7 @@ def signing_from_cli(key_file: Path | None, prog: str) -> tuple[Any, Any]:
     """(SigningConfig or None, LoadedKey or None) of ``--signing-key-file`` / the environment;
     a bad key prints the reason (never the key) and exits with code 2."""
     from companion.link import SigningConfig
-    from companion.link.signing_key import SigningKeyError, load_signing_key
+    from aerial_interfaces.signing_key import SigningKeyError, load_signing_key
 
     try:
         loaded = load_signing_key(key_file)
@@ -222,7 +222,7 @@ def sim(
     ] + (["--lockstep", "--lockstep-peers", "companion,arms-emulator"] if lockstep else []) + list(sim_arg or [])
     with ProcessGroup() as group:
         group.add(ManagedProcess("arms-emulator", arms_argv, logdir / "arms-emulator.log"))
-        from companion.link.signing_key import ENV_VAR
+        from aerial_interfaces.signing_key import ENV_VAR
 
         sim_env = None if loaded_key is None else {ENV_VAR: loaded_key.key.hex()}
         group.add(ManagedProcess("vehicle-sim", sim_argv, logdir / "vehicle-sim.log"), env=sim_env)
@@ -254,7 +254,7 @@ def run(
 ) -> None:
     """Fly MISSION against endpoints that already run (another simulator, PX4 SITL, a vehicle).
     A vehicle that is already armed is left alone unless --resume is given."""
-    from arms.bus import BusConfigError, validate_endpoint, validate_namespace
+    from aerial_interfaces.bus import BusConfigError, validate_endpoint, validate_namespace
     from companion.link import LinkUrlError, parse_link_url
 
     signing, _ = signing_from_cli(signing_key_file, "companion run")
@@ -267,7 +267,7 @@ def run(
             validate_endpoint(ep, "--zenoh-connect")
         ns = validate_namespace(namespace or mission.connection.namespace)
         if zenoh_config is not None:
-            from arms.bus import build_config
+            from aerial_interfaces.bus import build_config
 
             build_config(connect=eps, config_file=zenoh_config)  # the file exists and parses
     except (LinkUrlError, BusConfigError) as exc:

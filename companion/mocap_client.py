@@ -1,8 +1,8 @@
 """Motion capture over Zenoh into the state estimator.
 
 :class:`MocapClient` subscribes to ``{ns}/mocap/pose`` (docs/interfaces.md: ``seq``, ``stamp``,
-``position_ned``, ``quaternion_wxyz``) on a session opened with :func:`arms.bus.open_session`,
-stamps each sample's arrival on the companion's :class:`arms.bus.Clock`, and hands it to
+``position_ned``, ``quaternion_wxyz``) on a session opened with :func:`aerial_interfaces.bus.open_session`,
+stamps each sample's arrival on the companion's :class:`aerial_interfaces.bus.Clock`, and hands it to
 :meth:`companion.estimation.StateEstimator.add_mocap_payload`, which validates it. Malformed
 payloads are counted here (and in the estimator's stats), never raised on Zenoh's thread.
 
@@ -20,7 +20,7 @@ from typing import Any
 
 import zenoh
 
-from arms.bus import DEFAULT_NAMESPACE, Clock, Keys, PayloadError, validate_namespace
+from aerial_interfaces.bus import DEFAULT_NAMESPACE, Clock, Keys, PayloadError, validate_namespace
 from companion.estimation import StateEstimator, parse_mocap_payload
 
 __all__ = ["MocapClient"]

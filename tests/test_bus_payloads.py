@@ -1,4 +1,4 @@
-"""Hostile payloads for arms.bus.decode_json_object, the decoder every bus subscriber uses: each
+"""Hostile payloads for aerial_interfaces.bus.decode_json_object, the decoder every bus subscriber uses: each
 is a PayloadError naming the problem, never another exception (a RecursionError or an
 OverflowError would kill the subscriber thread, as a 5,000-deep array killed the arm emulator)."""
 
@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from arms.bus import PayloadError, decode_json_object
-from arms.protocol import CommandRejected, decode_command, decode_state
+from aerial_interfaces.bus import PayloadError, decode_json_object
+from aerial_interfaces.arm_protocol import CommandRejected, decode_command, decode_state
 
 MIB = 1 << 20
 DEEP = 5000

@@ -1,9 +1,9 @@
-"""The sim clock every process shares (arms.bus.Clock): smooth, monotonic, follows restarts."""
+"""The sim clock every process shares (aerial_interfaces.bus.Clock): smooth, monotonic, follows restarts."""
 
 import json
 import time
 
-from arms.bus import Clock
+from aerial_interfaces.bus import Clock
 
 
 def sample(t: float, speed: float = 1.0) -> bytes:

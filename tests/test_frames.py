@@ -4,7 +4,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion import frames
+from aerial_interfaces import frames
 
 angles = st.floats(min_value=-3.1, max_value=3.1, allow_nan=False)
 

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pinocchio as pin
 
-from arms import dual_arm_urdf_path
+from aerial_interfaces.description import dual_arm_urdf_path
 
 JOINTS = ["shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow_pitch"]
 LIMITS_DEG = {"shoulder_pitch": (-90, 90), "shoulder_roll": (-30, 120), "shoulder_yaw": (-90, 90), "elbow_pitch": (-135, 135)}

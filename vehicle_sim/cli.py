@@ -27,7 +27,7 @@ from typing import Annotated
 
 import typer
 
-from arms.bus import DEFAULT_ARMS_ENDPOINT, DEFAULT_NAMESPACE, BusConfigError
+from aerial_interfaces.bus import DEFAULT_ARMS_ENDPOINT, DEFAULT_NAMESPACE, BusConfigError
 
 app = typer.Typer(
     add_completion=False,
@@ -136,7 +136,7 @@ def simulate(
         float | None, typer.Option("--duration-s", help="Stop after this much sim time [s] (default: run until SIGTERM/SIGINT).")
     ] = None,
     lockstep: Annotated[
-        bool, typer.Option("--lockstep", help="Turn-based lockstep (arms.lockstep): the simulation advances in 10 ms ticks and passes a tick only when every live peer (the companion, the arm emulator, holding a Zenoh liveliness token) has acknowledged it and what it sent for it has arrived, so every run sees the same inputs at the same sim times. --speed becomes an upper bound; with no peer it runs freely.")
+        bool, typer.Option("--lockstep", help="Turn-based lockstep (aerial_interfaces.lockstep): the simulation advances in 10 ms ticks and passes a tick only when every live peer (the companion, the arm emulator, holding a Zenoh liveliness token) has acknowledged it and what it sent for it has arrived, so every run sees the same inputs at the same sim times. --speed becomes an upper bound; with no peer it runs freely.")
     ] = False,
     lockstep_peers: Annotated[
         list[str] | None,
@@ -154,7 +154,7 @@ def simulate(
     ] = None,
 ) -> None:
     """Simulate the hexarotor with the dual arm behind MAVLink (UDP) and Zenoh."""
-    from companion.link.signing_key import SigningKeyError, load_signing_key
+    from aerial_interfaces.signing_key import SigningKeyError, load_signing_key
     from vehicle_sim.mavlink_server import default_links
     from vehicle_sim.mocap import MocapConfig, MocapConfigError, parse_blackout
     from vehicle_sim.server import LockstepStartTimeout, ServerConfig, SimServer

@@ -4,9 +4,9 @@ The simulation is the clock of the whole system. :class:`Pacer` keeps sim time a
 the wall time elapsed since start (``speed`` None: as fast as possible, for benchmarks and
 batch runs) and measures how late each physics chunk starts. :class:`ClockPublisher` decides when
 a clock sample is due (every 10 ms of sim time by default) and builds its payload, the one
-``arms.bus.Clock`` reads: ``{"sim_time_s", "speed", "seq"}``. In lockstep the simulator publishes
+``aerial_interfaces.bus.Clock`` reads: ``{"sim_time_s", "speed", "seq"}``. In lockstep the simulator publishes
 ticks at exactly ``k * period`` (:func:`tick_time`) with the payload of
-``arms.lockstep.encode_clock_sample`` instead (``vehicle_sim.server``).
+``aerial_interfaces.lockstep.encode_clock_sample`` instead (``vehicle_sim.server``).
 """
 
 from __future__ import annotations

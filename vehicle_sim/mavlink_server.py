@@ -46,7 +46,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.frames import (
+from aerial_interfaces.frames import (
     enu_to_ned,
     euler_zyx_to_quat,
     flu_to_frd,

@@ -36,6 +36,8 @@ import time
 from collections import Counter
 from collections.abc import Callable
 
+from aerial_interfaces.signing_key import NEW_STREAM_WINDOW
+
 from vehicle_sim.mavlink_frames import SIGNATURE_LEN, CandidateFrame
 
 __all__ = [
@@ -48,8 +50,6 @@ __all__ = [
 
 #: Seconds from the Unix epoch to 2015-01-01 00:00 UTC, MAVLink signing's epoch.
 EPOCH_2015_S = 1420070400
-#: A new stream may be at most this far behind our timestamp [10 us] (one minute, the spec's).
-NEW_STREAM_WINDOW = 6_000_000
 #: Streams tracked per link (MAVLINK_MAX_SIGNING_STREAMS of the C library).
 MAX_STREAMS = 16
 REJECT_REASONS = ("unsigned", "bad_signature", "replayed", "too_old", "too_many_streams")

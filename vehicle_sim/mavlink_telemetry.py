@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from companion.frames import quat_to_euler_zyx, quat_to_matrix
+from aerial_interfaces.frames import quat_to_euler_zyx, quat_to_matrix
 from vehicle_sim.commander import AttitudeSetpoint, OffboardSetpoint
 
 M = mavlink

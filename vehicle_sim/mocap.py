@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.frames import quat_multiply
+from aerial_interfaces.frames import quat_multiply
 
 
 class MocapConfigError(ValueError):

@@ -1,6 +1,6 @@
 """The MuJoCo model of the aerial manipulator, built with :class:`mujoco.MjSpec`.
 
-World and body frames of the model are the z-up twins of NED/FRD (see companion.frames): world
+World and body frames of the model are the z-up twins of NED/FRD (see aerial_interfaces.frames): world
 NWU with its origin on the floor, body FLU at ``base_link`` (the URDF's base, the vehicle's
 nominal centre of mass). The autopilot's local NED frame has its origin where the body rests at
 the start (as PX4's EKF origin: z = 0 on the ground), i.e. GEAR_HEIGHT_M above the floor:
@@ -23,7 +23,7 @@ Vehicle (paper, Table 3: 9 kg in total with batteries):
 * landing gear: four feet GEAR_HEIGHT_M below the body frame, with ground contact, so the arms in
   their take-off pose (shoulder roll +90 deg, horizontal, 0.15 m below the body frame) clear the
   ground.
-* the dual arm from ``arms/urdf/dual_arm.urdf`` attached under the body (MuJoCo compiles the URDF;
+* the dual arm from ``aerial_interfaces/urdf/dual_arm.urdf`` attached under the body (MuJoCo compiles the URDF;
   static links kept so ``left_ee`` / ``right_ee`` exist), each joint driven by a position
   actuator (servo: kp ARM_KP, kv ARM_KV, torque limit the URDF effort) following its target.
   Arm geoms collide with the floor only.
@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import mujoco
 
-from arms import dual_arm_urdf_path
+from aerial_interfaces.description import dual_arm_urdf_path
 
 __all__ = [
     "ARM_JOINTS",
@@ -90,7 +90,7 @@ def _arm_home() -> dict[str, tuple[float, ...]]:
     Uses the arm emulator's HOME_POSITION_RAD (arms/protocol.py) when it exists.
     """
     try:
-        from arms.protocol import HOME_POSITION_RAD  # type: ignore[attr-defined]
+        from aerial_interfaces.arm_protocol import HOME_POSITION_RAD  # type: ignore[attr-defined]
 
         return {side: tuple(float(v) for v in HOME_POSITION_RAD[side]) for side in ARM_JOINTS}
     except (ImportError, AttributeError, KeyError, TypeError):

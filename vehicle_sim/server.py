@@ -35,7 +35,7 @@ its GIL hand-over cost more CPU than the decoding), and a state still acts from 
 after it arrives, as with a callback. :class:`SimServer` is usable in-process (the benchmark does
 so) and is what the ``vehicle-sim`` command runs.
 
-Lockstep (``ServerConfig.lockstep``, the turn-based protocol of :mod:`arms.lockstep`): the loop
+Lockstep (``ServerConfig.lockstep``, the turn-based protocol of :mod:`aerial_interfaces.lockstep`): the loop
 goes tick by tick, ``clock_period_s`` (10 ms) each, tick k at exactly ``k * period``
 (:func:`vehicle_sim.clock.tick_time`); tick 0 is published before any physics step. At tick t:
 
@@ -54,7 +54,7 @@ goes tick by tick, ``clock_period_s`` (10 ms) each, tick k at exactly ``k * peri
    re-anchored at t when the barrier made it late), answering MAVLink while it sleeps;
 3. the physics from t to t + period in ``loop_period_s`` steps with the telemetry and mocap due
    after each, but no MAVLink nor arm state taken between them;
-4. the clock sample of t + period (:func:`arms.lockstep.encode_clock_sample`: the last MAVLink seq
+4. the clock sample of t + period (:func:`aerial_interfaces.lockstep.encode_clock_sample`: the last MAVLink seq
    sent per link, the newest mocap seq, the acks that released the barrier; ``seq`` = k).
 
 Nothing sent then depends on the wall clock: heartbeats follow sim time only, SYSTEM_TIME counts
@@ -78,7 +78,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from arms.bus import (
+from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_ARMS_ENDPOINT,
     DEFAULT_NAMESPACE,
@@ -87,7 +87,7 @@ from arms.bus import (
     open_session,
     validate_namespace,
 )
-from arms.lockstep import (
+from aerial_interfaces.lockstep import (
     ARMS_EMULATOR_PEER,
     MAVLINK_GRACE_S,
     TurnAck,
@@ -96,7 +96,7 @@ from arms.lockstep import (
     liveliness_pattern,
     seq8_reached,
 )
-from arms.protocol import decode_state
+from aerial_interfaces.arm_protocol import decode_state
 from vehicle_sim import mavlink_telemetry as tm
 from vehicle_sim.clock import ClockPublisher, Pacer, tick_time
 from vehicle_sim.mavlink_frames import FrameGate
@@ -122,7 +122,7 @@ def chunk_loops_for(speed: float | None, loop_period_s: float) -> int:
 
 
 def decode_arm_state(payload: bytes, key: str) -> list[float]:
-    """Joint positions [rad] of an arm state payload, validated by ``arms.protocol.decode_state``
+    """Joint positions [rad] of an arm state payload, validated by ``aerial_interfaces.arm_protocol.decode_state``
     (the arm bus's own decoder: every field checked, PayloadError naming the field)."""
     state = decode_state(payload, key)
     return [float(v) for v in state.position_rad]
@@ -169,7 +169,7 @@ class ServerConfig:
     zenoh_enabled: False runs without Zenoh (no clock, mocap or arm coupling), for benchmarks.
     signing_key: 32-byte MAVLink 2 signing key (None: signing off); with it the simulator signs
     what it sends and accepts only correctly signed frames (:mod:`vehicle_sim.mavlink_signing`).
-    lockstep: the turn-based lockstep of :mod:`arms.lockstep` (the module docstring above);
+    lockstep: the turn-based lockstep of :mod:`aerial_interfaces.lockstep` (the module docstring above);
     lockstep_peers: the peers to wait for before stepping past sim time 0 (their ack of tick 0),
     at most lockstep_start_timeout_s of wall time (then :class:`LockstepStartTimeout`).
     """
@@ -284,7 +284,7 @@ class SimServer:
         }
         self.pacer = Pacer(config.speed)
         self.clock = ClockPublisher(config.speed, config.clock_period_s)
-        # ---- lockstep (arms.lockstep); the peers are written by Zenoh callback threads
+        # ---- lockstep (aerial_interfaces.lockstep); the peers are written by Zenoh callback threads
         self._acks_lock = threading.Lock()
         self._peers: dict[str, _Peer] = {}
         self._loops_per_tick = max(1, int(round(config.clock_period_s / config.loop_period_s)))
@@ -497,7 +497,7 @@ class SimServer:
 
     # ------------------------------------------------------------------ lockstep
     def _run_lockstep(self, t_end: float | None) -> None:
-        """Tick after tick (arms.lockstep): barrier at tick t (acks, the frames and arm states
+        """Tick after tick (aerial_interfaces.lockstep): barrier at tick t (acks, the frames and arm states
         they name), pacing, the physics from t to t + period in ``loop_period_s`` steps (no input
         is taken between them), then the tick t + period is published."""
         period = self.config.clock_period_s

@@ -10,7 +10,7 @@ Phases, in the spirit of UAL's states (LANDED_DISARMED, LANDED_ARMED, TAKING_OFF
 LANDING):
 
 1. ``preflight``: wait for the vehicle's heartbeat, a valid estimate (mocap) and fresh arm states;
-   the arms are held in their take-off pose (``arms.protocol.HOME_POSITION_RAD``). A vehicle
+   the arms are held in their take-off pose (``aerial_interfaces.arm_protocol.HOME_POSITION_RAD``). A vehicle
    that is already armed is not flown (the companion never resumes a mission by itself).
 2. ``takeoff``: arm, AUTO.TAKEOFF to the phase's altitude, wait until reached.
 3. OFFBOARD: the setpoint stream starts at the current pose, then OFFBOARD is requested and
@@ -55,10 +55,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from arms.bus import Clock, Keys, open_session
-from arms.lockstep import ARMS_EMULATOR_PEER
-from arms.protocol import HOME_POSITION_RAD
-from companion import frames
+from aerial_interfaces.bus import Clock, Keys, open_session
+from aerial_interfaces.lockstep import ARMS_EMULATOR_PEER
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD
+from aerial_interfaces import frames
 from companion.arm_client import ArmClient
 from companion.control.flight import (
     OFFBOARD_PAUSE_S,
@@ -359,7 +359,7 @@ class AerialRunner:
     def _pump(self, tick: Any = None) -> None:
         """Take what has arrived, in a fixed order: MAVLink, mocap, arm states; then the link's
         own duties (heartbeat, link-loss check) and the requests in flight. In lockstep, first
-        wait for everything the tick announces (``arms.lockstep``)."""
+        wait for everything the tick announces (``aerial_interfaces.lockstep``)."""
         if tick is not None:
             self.link.connection.pump(tick.mavlink_seq.get("api"))
             self.mocap.pump(tick.mocap_seq)

@@ -7,7 +7,7 @@ updates the kinematics once, feeds every task its reference at the execution tim
 (eq. 5-8 with the measured uncontrolled velocities).
 
 Frames: the models work in NWU/FLU; mission references given in ``world_ned`` are converted here
-through ``companion.frames`` (positions, velocities and angular velocities by the flip F,
+through ``aerial_interfaces.frames`` (positions, velocities and angular velocities by the flip F,
 orientations by F * q); references in an arm base frame are used as they are.
 """
 
@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from companion import frames
+from aerial_interfaces import frames
 from companion.missions import build_reference
 from companion.missions import schema as S
 from companion.missions.trajectories import AnchoredTrajectory, Trajectory, TrajectorySample

@@ -9,7 +9,7 @@ import numpy as np
 import pinocchio as pin
 
 from companion.flightlog import TaskRecord, Transform
-from companion.frames import matrix_to_quat
+from aerial_interfaces.frames import matrix_to_quat
 from companion.models.base import RobotConfiguration
 from companion.tpik import Solution, Task
 

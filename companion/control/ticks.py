@@ -4,7 +4,7 @@ The loop does everything at its ticks: it reads what has arrived (MAVLink, motio
 states, all *pumped* on its own thread), decides, sends, and logs, all stamped with the tick's
 time (:class:`TickClock`). Two sources of ticks:
 
-* :class:`LockstepTicks`, against ``vehicle-sim --lockstep`` (:mod:`arms.lockstep`): a tick is a
+* :class:`LockstepTicks`, against ``vehicle-sim --lockstep`` (:mod:`aerial_interfaces.lockstep`): a tick is a
   clock sample ``t``; before the loop takes it, it holds everything the sample announces (the
   simulator's last MAVLink frame, its newest mocap sample, the arm emulator's states of the
   previous tick); when its step is done it acknowledges ``t`` naming its last MAVLink frame and arm
@@ -32,8 +32,8 @@ from typing import Any
 
 import zenoh
 
-from arms.bus import Clock, Keys, PayloadError, decode_json_object
-from arms.lockstep import (
+from aerial_interfaces.bus import Clock, Keys, PayloadError, decode_json_object
+from aerial_interfaces.lockstep import (
     COMPANION_PEER,
     ClockTick,
     TurnAck,
@@ -54,7 +54,7 @@ LOCKSTEP_STALL_S = 10.0
 class TickClock:
     """The loop's time: the time of the current tick, the same for everything done in it.
 
-    ``bus_clock``: the :class:`arms.bus.Clock` fed by ``{ns}/clock`` (sim time, or the wall clock
+    ``bus_clock``: the :class:`aerial_interfaces.bus.Clock` fed by ``{ns}/clock`` (sim time, or the wall clock
     on a real vehicle)."""
 
     def __init__(self, bus_clock: Clock) -> None:

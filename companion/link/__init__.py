@@ -5,7 +5,7 @@
   link-loss detection;
 * :mod:`~companion.link.telemetry`: decoded telemetry snapshots;
 * :mod:`~companion.link.commands`: COMMAND_LONG/ACK with retries and typed errors, modes;
-* :mod:`~companion.link.px4_modes`: PX4 custom_mode <-> names;
+* :mod:`~aerial_interfaces.px4_modes`: PX4 custom_mode <-> names;
 * :mod:`~companion.link.offboard`: the SET_POSITION_TARGET_LOCAL_NED keep-alive stream;
 * :mod:`~companion.link.vision`: ODOMETRY (vision) forwarding for EKF2;
 * :mod:`~companion.link.vehicle`: :class:`VehicleLink`, all of the above together.
@@ -40,7 +40,7 @@ from companion.link.offboard import (
     OffboardStream,
     PositionSetpoint,
 )
-from companion.link.px4_modes import UnknownModeError, custom_mode_of, mode_name
+from aerial_interfaces.px4_modes import UnknownModeError, custom_mode_of, mode_name
 from companion.link.telemetry import Telemetry, TelemetrySnapshot
 from companion.link.url import LinkUrl, LinkUrlError, parse_link_url
 from companion.link.vehicle import VehicleLink

@@ -24,7 +24,7 @@ from typing import Any
 
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
-from companion.link.px4_modes import custom_mode_of, mode_name, resolve_mode_name
+from aerial_interfaces.px4_modes import custom_mode_of, mode_name, resolve_mode_name
 from companion.link.telemetry import StatusTextAssembler
 
 __all__ = [
@@ -253,7 +253,7 @@ class Commands:
         self, mode: str, *, confirm_timeout_s: float = 3.0, rerequest_period_s: float = 0.3
     ) -> None:
         """Switch to PX4 mode ``mode`` (``"OFFBOARD"``, ``"AUTO.LOITER"``, ``"POSCTL"``...;
-        see :mod:`companion.link.px4_modes`) and return once a HEARTBEAT shows it.
+        see :mod:`aerial_interfaces.px4_modes`) and return once a HEARTBEAT shows it.
 
         DO_SET_MODE carries base_mode CUSTOM_MODE_ENABLED, main mode and sub mode. A refusal
         raises at once (e.g. :class:`CommandTemporarilyRejected` for OFFBOARD without setpoints);

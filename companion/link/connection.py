@@ -72,7 +72,7 @@ SIM_CLOCK_STALL_S = 0.5
 
 
 class SimClock(Protocol):
-    """What :class:`MavlinkConnection` needs of a simulation clock (:class:`arms.bus.Clock`)."""
+    """What :class:`MavlinkConnection` needs of a simulation clock (:class:`aerial_interfaces.bus.Clock`)."""
 
     @property
     def is_sim(self) -> bool: ...
@@ -175,7 +175,7 @@ class MavlinkConnection:
         heartbeat_rate_hz: rate of our own HEARTBEAT [Hz] (1).
         signing: MAVLink 2 signing, or None.
         time_source: monotonic clock for ages and receive stamps [s].
-        sim_clock: the simulation clock (:class:`arms.bus.Clock`) when the vehicle is simulated,
+        sim_clock: the simulation clock (:class:`aerial_interfaces.bus.Clock`) when the vehicle is simulated,
             or None; see :meth:`vehicle_age_s`.
         mav_type: MAV_TYPE of our heartbeat (ONBOARD_CONTROLLER; a monitoring tool uses GCS).
     """
@@ -276,7 +276,7 @@ class MavlinkConnection:
             conn.mav = mavlink.MAVLink(conn, srcSystem=self.system_id, srcComponent=self.component_id)
             conn.WIRE_PROTOCOL_VERSION = "2.0"
         if self._signing is not None:  # signature checked before any stream state (issue 7)
-            from companion.link.signing_key import VerifyingMAVLink
+            from companion.link.signing import VerifyingMAVLink
 
             conn.mav = VerifyingMAVLink(conn, srcSystem=self.system_id, srcComponent=self.component_id)
         conn.mav.robust_parsing = True
@@ -391,7 +391,7 @@ class MavlinkConnection:
         8-bit header sequence) it also waits for that frame, at most ``grace_s`` of wall time:
         a UDP datagram can be lost (counted in :attr:`sync_grace_expired`; after a miss it does
         not wait again until a tick finds its frame already there). Returns the frames read."""
-        from arms.lockstep import seq8_reached
+        from aerial_interfaces.lockstep import seq8_reached
 
         conn = self._conn
         if conn is None:

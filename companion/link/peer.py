@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from companion.link._mav import mavlink, mavutil
-from companion.link.px4_modes import custom_mode_of, mode_name
+from aerial_interfaces.px4_modes import custom_mode_of, mode_name
 
 __all__ = ["MiniPx4", "Received"]
 

@@ -35,7 +35,7 @@ from companion.link.commands import (
     ParamError,
 )
 from companion.link.connection import MavlinkConnection
-from companion.link.px4_modes import custom_mode_of, mode_name, resolve_mode_name
+from aerial_interfaces.px4_modes import custom_mode_of, mode_name, resolve_mode_name
 from companion.link.telemetry import StatusTextAssembler
 
 __all__ = [

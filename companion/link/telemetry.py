@@ -30,7 +30,7 @@ from typing import Any
 
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
-from companion.link.px4_modes import mode_name
+from aerial_interfaces.px4_modes import mode_name
 
 __all__ = [
     "Attitude",

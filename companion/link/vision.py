@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from companion.frames import quat_to_matrix
+from aerial_interfaces.frames import quat_to_matrix
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
 

@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 import types
 import typing
-import xml.etree.ElementTree as ET
 from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +23,8 @@ from typing import Any
 
 import yaml
 from pydantic import BaseModel, ValidationError
+
+from aerial_interfaces.description import UrdfError, dual_arm_urdf_path, urdf_joints
 
 from companion.missions import schema as S
 from companion.missions.trajectories import (
@@ -98,20 +99,7 @@ class PlatformModel:
 
 
 def _parse_urdf(platform: str, path: Path) -> PlatformModel:
-    root = ET.parse(path).getroot()
-    joints: dict[str, JointInfo] = {}
-    for j in root.iter("joint"):
-        kind = j.get("type", "")
-        if kind not in ("revolute", "prismatic", "continuous"):
-            continue
-        name = j.get("name", "")
-        lim = j.find("limit")
-        lo, hi = -math.inf, math.inf
-        if lim is not None and kind != "continuous":
-            lo = float(lim.get("lower", "-inf"))
-            hi = float(lim.get("upper", "inf"))
-        side = "left" if name.startswith("left_") else "right" if name.startswith("right_") else None
-        joints[name] = JointInfo(name, lo, hi, side)
+    joints = {j.name: JointInfo(j.name, j.lower_rad, j.upper_rad, j.side) for j in urdf_joints(path)}
     return PlatformModel(platform, path, joints)
 
 
@@ -129,13 +117,11 @@ def _movo_model() -> PlatformModel:
 
 
 def platform_model(platform: str, urdf_path: str | Path | None = None) -> PlatformModel:
-    """The joints of ``platform``: the aerial dual arm from arms/urdf/dual_arm.urdf, the Movo from
+    """The joints of ``platform``: the aerial dual arm from aerial_interfaces/urdf/dual_arm.urdf, the Movo from
     companion.models.movo; or from the URDF at ``urdf_path`` when given."""
     if urdf_path is not None:
         return _parse_urdf(platform, Path(urdf_path))
     if platform == "aerial_dual_arm":
-        from arms import dual_arm_urdf_path
-
         return _parse_urdf(platform, dual_arm_urdf_path())
     return _movo_model()
 
@@ -344,7 +330,7 @@ class _Checker:
         return self.issues
 
     def connection(self) -> None:
-        from arms.bus import BusConfigError, validate_endpoint, validate_namespace
+        from aerial_interfaces.bus import BusConfigError, validate_endpoint, validate_namespace
 
         c = self.m.connection
         try:
@@ -670,7 +656,7 @@ def check_mission_text(
     issues: list[MissionIssue] = []
     try:
         model = platform_model(mission.platform, urdf_path)
-    except (OSError, ET.ParseError, ImportError) as e:
+    except (OSError, UrdfError, ImportError) as e:
         issues.append(MissionIssue(file, _line_of(lines, ("platform",)), "platform",
                                    f"cannot read the {mission.platform} robot model: {e}"))
     issues += _Checker(file, lines, mission, model).run()

@@ -23,7 +23,7 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
 
-from companion.frames import euler_zyx_to_quat
+from aerial_interfaces.frames import euler_zyx_to_quat
 from companion.tpik.task import Cooperation, Role, table1_priority
 
 __all__ = [

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from companion.frames import quat_multiply, quat_to_matrix
+from aerial_interfaces.frames import quat_multiply, quat_to_matrix
 
 __all__ = [
     "TrajectoryError",

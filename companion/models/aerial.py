@@ -1,8 +1,8 @@
 """The aerial dual-arm manipulator of section 6: a hexarotor carrying the dual arm of Table 2.
 
-The Pinocchio model is built from ``arms/urdf/dual_arm.urdf`` (the file the simulator loads) with
+The Pinocchio model is built from ``aerial_interfaces/urdf/dual_arm.urdf`` (the file the simulator loads) with
 a free-flyer root: ``base_link`` is the vehicle body frame F_V (FLU, at the vehicle's centre of
-mass), the world frame is NWU (``companion.frames``).
+mass), the world frame is NWU (``aerial_interfaces.frames``).
 
 State (eq. 17), n = 14::
 
@@ -27,8 +27,8 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from arms import dual_arm_urdf_path
-from companion.frames import quat_to_euler_zyx
+from aerial_interfaces.description import dual_arm_urdf_path
+from aerial_interfaces.frames import quat_to_euler_zyx
 
 from .base import ArmInfo, ModelError, RobotConfiguration
 

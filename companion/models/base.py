@@ -17,7 +17,7 @@ R_V J^V_pos; J_V,ori, R_V J^V_ori] (eq. 29-31), the vehicle block in zeta coordi
 Frames are registered once, when tasks are built (:meth:`RobotConfiguration.frame_slot`), and
 afterwards are addressed by an integer slot, so evaluating a task does no name lookups.
 
-Conventions: world frame NWU, vehicle body frame FLU (``companion.frames``), metres, radians,
+Conventions: world frame NWU, vehicle body frame FLU (``aerial_interfaces.frames``), metres, radians,
 quaternions (w, x, y, z). Jacobians are (6, n): rows 0-2 the linear velocity of the frame
 origin, rows 3-5 the angular velocity of the frame, in the frame they are expressed in.
 """

@@ -11,7 +11,7 @@ import time
 import pytest
 from typer.testing import CliRunner
 
-from arms.bus import Keys, build_config, open_session
+from aerial_interfaces.bus import Keys, build_config, open_session
 from arms.cli import app
 from arms.emulator import default_listen
 

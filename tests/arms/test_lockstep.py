@@ -1,4 +1,4 @@
-"""``arms-emulator`` as a lockstep peer (:mod:`arms.lockstep`).
+"""``arms-emulator`` as a lockstep peer (:mod:`aerial_interfaces.lockstep`).
 
 The test plays the simulator (lockstep clock samples out; the emulator's states and acks in) and
 the companion (arm commands out), each on a Zenoh session of its own, against an in-process
@@ -15,9 +15,9 @@ import time
 
 import pytest
 
-from arms.bus import Keys, encode_json, open_session
+from aerial_interfaces.bus import Keys, encode_json, open_session
 from arms.emulator import LOCKSTEP_COMMAND_WAIT_S, ArmEmulator, EmulatorConfig, StuckJoint
-from arms.lockstep import (
+from aerial_interfaces.lockstep import (
     ARMS_EMULATOR_PEER,
     COMPANION_PEER,
     TurnAck,
@@ -26,7 +26,7 @@ from arms.lockstep import (
     liveliness_key,
     liveliness_pattern,
 )
-from arms.protocol import HOME_POSITION_RAD, ArmCommand, decode_state
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, ArmCommand, decode_state
 from arms.servo import ServoParams
 
 from .conftest import free_port, unique_namespace

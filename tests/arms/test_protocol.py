@@ -11,9 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arms import dual_arm_urdf_path
-from arms.bus import PayloadError
-from arms.protocol import (
+from aerial_interfaces.description import dual_arm_urdf_path
+from aerial_interfaces.bus import PayloadError
+from aerial_interfaces.arm_protocol import (
     HOME_POSITION_RAD,
     JOINT_NAMES,
     ArmCommand,

@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from arms.protocol import HOME_POSITION_RAD, joint_limits
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, joint_limits
 from arms.servo import ServoChain, ServoParams
 
 P = ServoParams()

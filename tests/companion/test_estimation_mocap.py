@@ -12,14 +12,14 @@ import uuid
 
 import numpy as np
 
-from arms.bus import Clock, open_session
+from aerial_interfaces.bus import Clock, open_session
 from companion.estimation import StateEstimator
 from companion.mocap_client import MocapClient
 
 PUBLISHER = textwrap.dedent(
     """
     import json, sys, time
-    from arms.bus import open_session, Keys, encode_json
+    from aerial_interfaces.bus import open_session, Keys, encode_json
     ns, endpoint = sys.argv[1], sys.argv[2]
     session = open_session(listen=[endpoint])
     pub = session.declare_publisher(Keys(ns).mocap_pose)

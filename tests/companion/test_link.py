@@ -378,13 +378,13 @@ def test_chunked_statustext_is_reassembled(pair):
 
 
 class _FedClock:
-    """The companion's real sim clock (arms.bus.Clock), fed clock samples at ``speed`` of real time
+    """The companion's real sim clock (aerial_interfaces.bus.Clock), fed clock samples at ``speed`` of real time
     every 10 ms by a thread (as vehicle-sim does on Zenoh) until ``stall()``."""
 
     def __init__(self, speed: float) -> None:
         import threading
 
-        from arms.bus import Clock
+        from aerial_interfaces.bus import Clock
 
         self.clock, self.speed = Clock(), speed
         self._stop = threading.Event()
@@ -462,7 +462,7 @@ def test_mode_change_wait_allows_for_a_simulation_slower_than_real_time(pair):
 
 
 def test_vehicle_age_is_the_smaller_of_wall_and_sim_unless_the_sim_clock_stopped_or_went_back():
-    from arms.bus import Clock
+    from aerial_interfaces.bus import Clock
     from companion.link import SIM_CLOCK_STALL_S, MavlinkConnection
 
     wall = [100.0]

@@ -4,7 +4,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.link.px4_modes import (
+from aerial_interfaces.px4_modes import (
     UnknownModeError,
     custom_mode_of,
     main_sub_of,

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arms.bus import Clock, open_session
+from aerial_interfaces.bus import Clock, open_session
 from companion.estimation import StateEstimator, attach_to_link
 from companion.link import CommandTemporarilyRejected, LinkState, VehicleLink
 from companion.mocap_client import MocapClient

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.frames import euler_zyx_to_quat, quat_multiply
+from aerial_interfaces.frames import euler_zyx_to_quat, quat_multiply
 from companion.missions.trajectories import (
     AnchoredTrajectory,
     CircleTrajectory,

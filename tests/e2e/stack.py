@@ -53,7 +53,7 @@ def stop(proc: subprocess.Popen[bytes] | None, sig: int = signal.SIGTERM) -> Non
 class Stack:
     """arms-emulator + vehicle-sim on free ports; `companion run` connects with ``mavlink_url``.
 
-    ``lockstep`` (the default): vehicle-sim runs the turn-based lockstep of :mod:`arms.lockstep`
+    ``lockstep`` (the default): vehicle-sim runs the turn-based lockstep of :mod:`aerial_interfaces.lockstep`
     (``--lockstep --lockstep-peers companion,arms-emulator``: it waits at t = 0 for both, then
     passes every 10 ms tick only once each live peer has acknowledged it) and arms-emulator takes
     its ticks (``--lockstep``); the companion joins by itself (its liveliness token). Sim time then

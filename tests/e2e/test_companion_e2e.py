@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from arms.bus import Clock, Keys, PayloadError, open_session
+from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
 from companion.flightlog.reader import _decode_chunk, _resync
 

@@ -21,7 +21,7 @@ import pytest
 import typer
 import yaml
 
-from arms.bus import DEFAULT_ARMS_ENDPOINT, validate_endpoint, validate_namespace
+from aerial_interfaces.bus import DEFAULT_ARMS_ENDPOINT, validate_endpoint, validate_namespace
 from companion.link import parse_link_url
 
 ROOT = Path(__file__).resolve().parents[2]

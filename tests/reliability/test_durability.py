@@ -19,7 +19,7 @@ from typing import Any
 
 import pytest
 
-from arms.bus import Clock, Keys, PayloadError, open_session
+from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
 from tests.e2e.stack import BIN, REPO, Stack
 from tests.e2e.test_companion_e2e import _in_phase

@@ -37,9 +37,9 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav2
 
-from arms.bus import Clock, Keys, PayloadError, open_session
+from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
-from companion.link.px4_modes import mode_name
+from aerial_interfaces.px4_modes import mode_name
 from tests.e2e.stack import REPO, LossyRelay, Stack, free_port
 from tests.e2e.test_companion_e2e import _in_phase, assert_landed_disarmed, events, phases
 

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from arms.bus import Clock
+from aerial_interfaces.bus import Clock
 from companion.estimation import MocapSample, StateEstimator, attach_to_link
 from companion.link import VehicleLink
 from companion.link._mav import mavlink

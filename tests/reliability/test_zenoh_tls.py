@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from arms.bus import Keys, open_session
+from aerial_interfaces.bus import Keys, open_session
 from companion.arm_client import ArmClient
 from tests.reliability import Proc, free_port, unique_namespace
 

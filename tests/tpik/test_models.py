@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.frames import euler_zyx_to_quat, quat_to_matrix
+from aerial_interfaces.frames import euler_zyx_to_quat, quat_to_matrix
 from companion.models import AerialConfiguration, ModelError, MovoConfiguration
 from companion.models.movo import JACO2_DH, MOVO_ARM_MOUNTS
 

@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.frames import euler_zyx_to_quat, quat_to_euler_zyx, quat_to_matrix
+from aerial_interfaces.frames import euler_zyx_to_quat, quat_to_euler_zyx, quat_to_matrix
 from vehicle_sim.control import (
     ONE_G,
     AttitudeControl,

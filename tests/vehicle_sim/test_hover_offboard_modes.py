@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.frames import euler_zyx_to_quat, quat_to_euler_zyx
+from aerial_interfaces.frames import euler_zyx_to_quat, quat_to_euler_zyx
 from tests.vehicle_sim import airborne_sim
 from vehicle_sim.commander import (
     MAIN_MODE_OFFBOARD,

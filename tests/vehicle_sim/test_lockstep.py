@@ -1,4 +1,4 @@
-"""Lockstep (`vehicle-sim --lockstep`): the turn-based protocol of `arms.lockstep`, simulator side.
+"""Lockstep (`vehicle-sim --lockstep`): the turn-based protocol of `aerial_interfaces.lockstep`, simulator side.
 
 Ticks at exactly k * 10 ms; the simulator passes tick t only when every live peer (liveliness
 token alive, acked) has acked t and what the ack names has arrived (the MAVLink frame, within
@@ -27,8 +27,8 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
-from arms.bus import Keys, open_session  # noqa: E402
-from arms.lockstep import (  # noqa: E402
+from aerial_interfaces.bus import Keys, open_session  # noqa: E402
+from aerial_interfaces.lockstep import (  # noqa: E402
     ARMS_EMULATOR_PEER,
     COMPANION_PEER,
     MAVLINK_GRACE_S,
@@ -37,7 +37,7 @@ from arms.lockstep import (  # noqa: E402
     encode_turn_ack,
     liveliness_key,
 )
-from arms.protocol import COUNTER_NAMES, ArmState, ArmStatus  # noqa: E402
+from aerial_interfaces.arm_protocol import COUNTER_NAMES, ArmState, ArmStatus  # noqa: E402
 from vehicle_sim.mavlink_server import LinkConfig  # noqa: E402
 from vehicle_sim.mavlink_telemetry import ONBOARD_RATES_HZ  # noqa: E402
 from vehicle_sim.server import LockstepStartTimeout, ServerConfig, SimServer  # noqa: E402

@@ -9,8 +9,8 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from arms import dual_arm_urdf_path
-from companion.frames import quat_to_euler_zyx
+from aerial_interfaces.description import dual_arm_urdf_path
+from aerial_interfaces.frames import quat_to_euler_zyx
 from vehicle_sim.model import (
     ARM_HOME_POSITION_RAD,
     ARM_JOINTS,

@@ -42,7 +42,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from arms.bus import PayloadError, decode_json_object
+from aerial_interfaces.bus import PayloadError, decode_json_object
 
 __all__ = [
     "ARMS_EMULATOR_PEER",
@@ -133,7 +133,7 @@ def encode_turn_ack(ack: TurnAck) -> bytes:
 
 
 def decode_turn_ack(payload: bytes | bytearray | memoryview, key: str = "clock/ack") -> TurnAck:
-    """Parse an ack (raises :class:`arms.bus.PayloadError` naming the field)."""
+    """Parse an ack (raises :class:`aerial_interfaces.bus.PayloadError` naming the field)."""
     obj = decode_json_object(payload, key)
     return turn_ack_from_json(obj, key)
 
@@ -181,7 +181,7 @@ def encode_clock_sample(
     acks: Mapping[str, TurnAck],
     held: bool = False,
 ) -> dict[str, Any]:
-    """The ``{ns}/clock`` payload of a lockstep tick (a dict for ``arms.bus.encode_json``)."""
+    """The ``{ns}/clock`` payload of a lockstep tick (a dict for ``aerial_interfaces.bus.encode_json``)."""
     out: dict[str, Any] = {"sim_time_s": round(float(sim_time_s), 9), "speed": float(speed),
                            "seq": int(seq), "lockstep": True}
     if held:

@@ -12,22 +12,18 @@ signing is on: pymavlink's MAVLink 2 codec with the signature checked before any
 
 from __future__ import annotations
 
-import hashlib
-import hmac
 import os
 import string
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-from companion.link._mav import mavlink
 
 __all__ = [
     "ENV_VAR",
     "KEY_LEN_BYTES",
     "LoadedKey",
     "NEW_STREAM_WINDOW",
-    "VerifyingMAVLink",
     "SigningKeyError",
     "load_signing_key",
     "parse_signing_key",
@@ -108,38 +104,3 @@ def load_signing_key(key_file: str | os.PathLike[str] | None,
         source = f"environment variable {ENV_VAR}"
         return LoadedKey(parse_signing_key(env[ENV_VAR], source), source)
     return None
-
-
-
-class VerifyingMAVLink(mavlink.MAVLink):
-    """pymavlink's MAVLink 2 codec whose ``check_signature`` follows the reference C library
-    (``mavlink_signature_check``): the 48-bit signature is compared *first*, and only a correctly
-    signed frame may create a stream or move its timestamp. pymavlink's own check records the
-    timestamp before comparing the signature, so a single forged frame with a far-future
-    timestamp would make every later genuine frame of that (link id, system, component) stream
-    look replayed: a denial of service by anyone on the link. The rules are the signing
-    specification's: a known stream's timestamp must grow strictly; a new stream may be at most
-    one minute (6,000,000 x 10 us) behind our timestamp. Configure it with mavutil's
-    ``setup_signing`` (``MavlinkConnection`` does when given a ``SigningConfig``).
-    """
-
-    def check_signature(self, msgbuf, srcSystem: int, srcComponent: int) -> bool:  # noqa: N803 - pymavlink's names
-        signing = self.signing
-        if signing.secret_key is None:
-            return False
-        buf = bytes(msgbuf)
-        if len(buf) < 12 + 13:
-            return False
-        expected = hashlib.sha256(signing.secret_key + buf[:-6]).digest()[:6]
-        if not hmac.compare_digest(expected, buf[-6:]):
-            return False
-        stamp = int.from_bytes(buf[-12:-6], "little")
-        stream = (buf[-13], srcSystem, srcComponent)
-        last = signing.stream_timestamps.get(stream)
-        if last is not None and stamp <= last:
-            return False
-        if last is None and stamp + NEW_STREAM_WINDOW < signing.timestamp:
-            return False
-        signing.stream_timestamps[stream] = stamp
-        signing.timestamp = max(signing.timestamp, stamp)
-        return True

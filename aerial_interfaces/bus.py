@@ -13,7 +13,7 @@ Multicast scouting is off unless the config file turns it on, so nothing leaves 
 
 Key expressions (all payloads are JSON objects; see docs/interfaces.md):
 
-* ``{ns}/arms/{left,right}/command`` and ``.../state``: the arm bus, defined in :mod:`arms.protocol`;
+* ``{ns}/arms/{left,right}/command`` and ``.../state``: the arm bus, defined in :mod:`aerial_interfaces.arm_protocol`;
 * ``{ns}/arms/info``: queryable with joint names, limits and servo parameters;
 * ``{ns}/mocap/pose``: motion-capture samples published by the simulator's VICON emulator;
 * ``{ns}/clock``: simulation time published by the simulator (absent on a real vehicle).

@@ -1,6 +1,6 @@
 """The arm bus: joint names, limits (from the URDF), the home pose and the three payloads.
 
-Key expressions come from :class:`arms.bus.Keys` (``{ns}/arms/{side}/command``,
+Key expressions come from :class:`aerial_interfaces.bus.Keys` (``{ns}/arms/{side}/command``,
 ``{ns}/arms/{side}/state``, ``{ns}/arms/info``); this module defines what travels on them. Every
 payload is a JSON object (see docs/interfaces.md, section "Arm bus", for every field and its unit):
 
@@ -13,13 +13,12 @@ payload is a JSON object (see docs/interfaces.md, section "Arm bus", for every f
 
 Joint order in every list, for both arms: shoulder pitch, shoulder roll, shoulder yaw, elbow pitch
 (:data:`JOINT_NAMES`; the URDF joints are ``{side}_{name}``). The limits are read from
-``arms/urdf/dual_arm.urdf``, the single source of truth for Table 2 of the paper.
+``aerial_interfaces/urdf/dual_arm.urdf``, the single source of truth for Table 2 of the paper.
 """
 
 from __future__ import annotations
 
 import math
-import xml.etree.ElementTree as ET
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -27,8 +26,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from arms import dual_arm_urdf_path
-from arms.bus import ARM_SIDES, PayloadError, decode_json_object, encode_json
+from aerial_interfaces.description import UrdfError, dual_arm_urdf_path, urdf_joints
+from aerial_interfaces.bus import ARM_SIDES, PayloadError, decode_json_object, encode_json
 
 __all__ = [
     "ARM_SIDES",
@@ -124,8 +123,10 @@ def _check_side(side: str) -> None:
 
 @lru_cache(maxsize=8)
 def _limits_from_urdf(path: str) -> dict[str, tuple[JointLimit, ...]]:
-    root = ET.parse(path).getroot()
-    joints = {j.get("name"): j for j in root.iter("joint")}
+    try:
+        joints = {j.name: j for j in urdf_joints(path)}
+    except UrdfError as exc:
+        raise ValueError(str(exc)) from None
     out: dict[str, tuple[JointLimit, ...]] = {}
     for side in ARM_SIDES:
         limits = []
@@ -133,13 +134,9 @@ def _limits_from_urdf(path: str) -> dict[str, tuple[JointLimit, ...]]:
             joint = joints.get(name)
             if joint is None:
                 raise ValueError(f"{path}: no joint named {name!r} (expected {urdf_joint_names(side)})")
-            limit = joint.find("limit")
-            if limit is None:
+            if not joint.has_limit:
                 raise ValueError(f"{path}: joint {name!r} has no <limit> element")
-            try:
-                values = [float(limit.get(a, "nan")) for a in ("lower", "upper", "velocity", "effort")]
-            except ValueError as exc:
-                raise ValueError(f"{path}: joint {name!r} has a non-numeric limit ({exc})") from exc
+            values = [joint.lower_rad, joint.upper_rad, joint.velocity_rad_s, joint.effort_nm]
             if not all(math.isfinite(v) for v in values) or values[0] >= values[1]:
                 raise ValueError(f"{path}: joint {name!r} needs finite lower < upper, velocity, effort")
             limits.append(JointLimit(name, *values))
@@ -402,7 +399,7 @@ def _decode_status(obj: Any, key: str) -> ArmStatus:
 
 
 def decode_state(payload: bytes | bytearray | memoryview, key: str = "state") -> ArmState:
-    """Decode and validate a joint state, or raise :class:`arms.bus.PayloadError` naming the field."""
+    """Decode and validate a joint state, or raise :class:`aerial_interfaces.bus.PayloadError` naming the field."""
     obj = decode_json_object(payload, key)
     seq = _seq(obj, key, rejected=False)
     stamp = _stamp(obj, key, rejected=False)
@@ -457,7 +454,7 @@ class ArmInfo:
 
 
 def decode_info(payload: bytes | bytearray | memoryview, key: str = "info") -> ArmInfo:
-    """Decode the info answer, or raise :class:`arms.bus.PayloadError`."""
+    """Decode the info answer, or raise :class:`aerial_interfaces.bus.PayloadError`."""
     obj = decode_json_object(payload, key)
     try:
         limits = {
