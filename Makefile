@@ -20,7 +20,7 @@ demo: $(STAMP)
 	$(BIN)/companion log plot flight-logs/demo.mcap --out flight-logs/demo-figures
 
 test: $(STAMP)
-	$(BIN)/ruff check companion vehicle_sim arms tests benchmarks
+	$(BIN)/ruff check aerial_interfaces companion vehicle_sim arms tests benchmarks
 	$(BIN)/python -m pytest -n 2 --dist loadgroup
 
 bench: $(STAMP)
@@ -33,7 +33,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/stack_speed.py --speed max --runs 1
 
 lint: $(STAMP)
-	$(BIN)/ruff check companion vehicle_sim arms tests benchmarks
+	$(BIN)/ruff check aerial_interfaces companion vehicle_sim arms tests benchmarks
 
 clean:
 	rm -rf $(VENV) build *.egg-info

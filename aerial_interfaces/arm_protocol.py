@@ -26,8 +26,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from aerial_interfaces.description import UrdfError, dual_arm_urdf_path, urdf_joints
 from aerial_interfaces.bus import ARM_SIDES, PayloadError, decode_json_object, encode_json
+from aerial_interfaces.description import UrdfError, dual_arm_urdf_path, urdf_joints
 
 __all__ = [
     "ARM_SIDES",

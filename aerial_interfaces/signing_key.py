@@ -18,7 +18,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
-
 __all__ = [
     "ENV_VAR",
     "KEY_LEN_BYTES",

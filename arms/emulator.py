@@ -53,6 +53,21 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from aerial_interfaces.arm_protocol import (
+    COUNTER_NAMES,
+    HOME_POSITION_RAD,
+    JOINT_NAMES,
+    N_JOINTS,
+    STATE_RATE_HZ,
+    WATCHDOG_TIMEOUT_S,
+    ArmInfo,
+    ArmState,
+    ArmStatus,
+    CommandRejected,
+    decode_command,
+    joint_limits,
+    urdf_joint_names,
+)
 from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_NAMESPACE,
@@ -70,21 +85,6 @@ from aerial_interfaces.lockstep import (
     decode_clock_tick,
     encode_turn_ack,
     liveliness_key,
-)
-from aerial_interfaces.arm_protocol import (
-    COUNTER_NAMES,
-    HOME_POSITION_RAD,
-    JOINT_NAMES,
-    N_JOINTS,
-    STATE_RATE_HZ,
-    WATCHDOG_TIMEOUT_S,
-    ArmInfo,
-    ArmState,
-    ArmStatus,
-    CommandRejected,
-    decode_command,
-    joint_limits,
-    urdf_joint_names,
 )
 from arms.servo import ServoChain, ServoParams
 

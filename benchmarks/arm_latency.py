@@ -26,8 +26,8 @@ import uuid
 
 import numpy as np
 
-from aerial_interfaces.bus import Keys, open_session
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state
+from aerial_interfaces.bus import Keys, open_session
 from companion.arm_client import ArmClient
 
 

@@ -30,8 +30,8 @@ import threading
 import time
 import uuid
 
-from aerial_interfaces.bus import ARM_SIDES, Keys, encode_json, open_session
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state
+from aerial_interfaces.bus import ARM_SIDES, Keys, encode_json, open_session
 
 CLOCK_PERIOD_S = 0.01
 """Sim time between clock samples and between the commands of one arm [s] (100 Hz)."""

@@ -37,8 +37,8 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
-from aerial_interfaces.bus import Keys, open_session  # noqa: E402
 from aerial_interfaces.arm_protocol import COUNTER_NAMES, ArmState, ArmStatus  # noqa: E402
+from aerial_interfaces.bus import Keys, open_session  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 POS_MASK = 0x9F8  # position + yaw (MAVSDK / MAVROS)

@@ -27,14 +27,6 @@ from dataclasses import dataclass
 import numpy as np
 import zenoh
 
-from aerial_interfaces.bus import (
-    ARM_SIDES,
-    DEFAULT_NAMESPACE,
-    Clock,
-    Keys,
-    PayloadError,
-    encode_json,
-)
 from aerial_interfaces.arm_protocol import (
     N_JOINTS,
     WATCHDOG_TIMEOUT_S,
@@ -45,6 +37,14 @@ from aerial_interfaces.arm_protocol import (
     decode_info,
     decode_state,
     joint_limits,
+)
+from aerial_interfaces.bus import (
+    ARM_SIDES,
+    DEFAULT_NAMESPACE,
+    Clock,
+    Keys,
+    PayloadError,
+    encode_json,
 )
 
 __all__ = ["ArmClient", "ArmHealth"]

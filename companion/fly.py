@@ -61,8 +61,8 @@ SigningKeyOption = Annotated[
 def signing_from_cli(key_file: Path | None, prog: str) -> tuple[Any, Any]:
     """(SigningConfig or None, LoadedKey or None) of ``--signing-key-file`` / the environment;
     a bad key prints the reason (never the key) and exits with code 2."""
-    from companion.link import SigningConfig
     from aerial_interfaces.signing_key import SigningKeyError, load_signing_key
+    from companion.link import SigningConfig
 
     try:
         loaded = load_signing_key(key_file)

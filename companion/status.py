@@ -174,8 +174,8 @@ def status(
     ] = None,
 ) -> None:
     """Connect and show mode, armed state, position, link health and arm states."""
-    from companion.link import LinkError, LinkUrlError, SigningConfig, VehicleLink, parse_link_url
     from aerial_interfaces.signing_key import SigningKeyError, load_signing_key
+    from companion.link import LinkError, LinkUrlError, SigningConfig, VehicleLink, parse_link_url
 
     console = Console()
     err = Console(stderr=True, soft_wrap=True)
@@ -191,7 +191,12 @@ def status(
         if not (math.isfinite(value) and value > 0):
             err.print(f"companion status: error: {name} must be a positive number of seconds, got {value}")
             raise typer.Exit(2)
-    from aerial_interfaces.bus import BusConfigError, open_session, validate_endpoint, validate_namespace
+    from aerial_interfaces.bus import (
+        BusConfigError,
+        open_session,
+        validate_endpoint,
+        validate_namespace,
+    )
 
     try:  # checked up front, with or without --zenoh-connect (issue 7: bad options exit 2 at once)
         validate_namespace(namespace)

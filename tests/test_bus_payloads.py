@@ -11,8 +11,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from aerial_interfaces.bus import PayloadError, decode_json_object
 from aerial_interfaces.arm_protocol import CommandRejected, decode_command, decode_state
+from aerial_interfaces.bus import PayloadError, decode_json_object
 
 MIB = 1 << 20
 DEEP = 5000

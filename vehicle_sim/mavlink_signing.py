@@ -37,7 +37,6 @@ from collections import Counter
 from collections.abc import Callable
 
 from aerial_interfaces.signing_key import NEW_STREAM_WINDOW
-
 from vehicle_sim.mavlink_frames import SIGNATURE_LEN, CandidateFrame
 
 __all__ = [

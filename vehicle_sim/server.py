@@ -78,6 +78,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from aerial_interfaces.arm_protocol import decode_state
 from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_ARMS_ENDPOINT,
@@ -96,7 +97,6 @@ from aerial_interfaces.lockstep import (
     liveliness_pattern,
     seq8_reached,
 )
-from aerial_interfaces.arm_protocol import decode_state
 from vehicle_sim import mavlink_telemetry as tm
 from vehicle_sim.clock import ClockPublisher, Pacer, tick_time
 from vehicle_sim.mavlink_frames import FrameGate

@@ -55,10 +55,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from aerial_interfaces import frames
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD
 from aerial_interfaces.bus import Clock, Keys, open_session
 from aerial_interfaces.lockstep import ARMS_EMULATOR_PEER
-from aerial_interfaces.arm_protocol import HOME_POSITION_RAD
-from aerial_interfaces import frames
 from companion.arm_client import ArmClient
 from companion.control.flight import (
     OFFBOARD_PAUSE_S,

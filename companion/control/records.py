@@ -8,8 +8,8 @@ from collections.abc import Iterable
 import numpy as np
 import pinocchio as pin
 
-from companion.flightlog import TaskRecord, Transform
 from aerial_interfaces.frames import matrix_to_quat
+from companion.flightlog import TaskRecord, Transform
 from companion.models.base import RobotConfiguration
 from companion.tpik import Solution, Task
 

@@ -11,6 +11,7 @@
 * :mod:`~companion.link.vehicle`: :class:`VehicleLink`, all of the above together.
 """
 
+from aerial_interfaces.px4_modes import UnknownModeError, custom_mode_of, mode_name
 from companion.link.commands import (
     CommandDenied,
     CommandError,
@@ -40,7 +41,6 @@ from companion.link.offboard import (
     OffboardStream,
     PositionSetpoint,
 )
-from aerial_interfaces.px4_modes import UnknownModeError, custom_mode_of, mode_name
 from companion.link.telemetry import Telemetry, TelemetrySnapshot
 from companion.link.url import LinkUrl, LinkUrlError, parse_link_url
 from companion.link.vehicle import VehicleLink

@@ -22,9 +22,9 @@ from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
+from aerial_interfaces.px4_modes import custom_mode_of, mode_name, resolve_mode_name
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
-from aerial_interfaces.px4_modes import custom_mode_of, mode_name, resolve_mode_name
 from companion.link.telemetry import StatusTextAssembler
 
 __all__ = [

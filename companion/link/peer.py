@@ -15,8 +15,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.link._mav import mavlink, mavutil
 from aerial_interfaces.px4_modes import custom_mode_of, mode_name
+from companion.link._mav import mavlink, mavutil
 
 __all__ = ["MiniPx4", "Received"]
 

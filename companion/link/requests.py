@@ -23,6 +23,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from aerial_interfaces.px4_modes import custom_mode_of, mode_name, resolve_mode_name
 from companion.link._mav import mavlink
 from companion.link.commands import (
     _COMMAND_NAMES,
@@ -35,7 +36,6 @@ from companion.link.commands import (
     ParamError,
 )
 from companion.link.connection import MavlinkConnection
-from aerial_interfaces.px4_modes import custom_mode_of, mode_name, resolve_mode_name
 from companion.link.telemetry import StatusTextAssembler
 
 __all__ = [

@@ -6,7 +6,6 @@ import hashlib
 import hmac
 
 from aerial_interfaces.signing_key import NEW_STREAM_WINDOW
-
 from companion.link._mav import mavlink
 
 __all__ = ["VerifyingMAVLink"]

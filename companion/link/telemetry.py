@@ -28,9 +28,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from aerial_interfaces.px4_modes import mode_name
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
-from aerial_interfaces.px4_modes import mode_name
 
 __all__ = [
     "Attitude",

@@ -25,7 +25,6 @@ import yaml
 from pydantic import BaseModel, ValidationError
 
 from aerial_interfaces.description import UrdfError, dual_arm_urdf_path, urdf_joints
-
 from companion.missions import schema as S
 from companion.missions.trajectories import (
     CircleTrajectory,

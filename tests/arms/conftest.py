@@ -15,8 +15,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from aerial_interfaces.bus import open_session
 from aerial_interfaces.arm_protocol import ArmState, decode_state
+from aerial_interfaces.bus import open_session
 
 
 def free_port() -> int:

@@ -11,8 +11,13 @@ import time
 import numpy as np
 import pytest
 
+from aerial_interfaces.arm_protocol import (
+    HOME_POSITION_RAD,
+    JOINT_NAMES,
+    joint_limits,
+    urdf_joint_names,
+)
 from aerial_interfaces.bus import Keys, encode_json, open_session
-from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, JOINT_NAMES, joint_limits, urdf_joint_names
 from arms.servo import ServoParams
 from companion.arm_client import ArmClient
 

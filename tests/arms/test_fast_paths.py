@@ -11,9 +11,9 @@ import json
 import random
 import struct
 
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state, joint_limits
 from aerial_interfaces.bus import open_session
 from arms.emulator import ArmEmulator, EmulatorConfig, StuckJoint
-from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state, joint_limits
 from arms.servo import ServoChain, ServoParams
 
 from .payloads import BAD_PAYLOADS

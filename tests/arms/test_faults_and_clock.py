@@ -12,8 +12,8 @@ import time
 
 import numpy as np
 
-from aerial_interfaces.bus import Keys, encode_json, open_session
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD
+from aerial_interfaces.bus import Keys, encode_json, open_session
 from arms.servo import ServoParams
 from companion.arm_client import ArmClient
 

@@ -15,8 +15,8 @@ import time
 
 import pytest
 
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, ArmCommand, decode_state
 from aerial_interfaces.bus import Keys, encode_json, open_session
-from arms.emulator import LOCKSTEP_COMMAND_WAIT_S, ArmEmulator, EmulatorConfig, StuckJoint
 from aerial_interfaces.lockstep import (
     ARMS_EMULATOR_PEER,
     COMPANION_PEER,
@@ -26,7 +26,7 @@ from aerial_interfaces.lockstep import (
     liveliness_key,
     liveliness_pattern,
 )
-from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, ArmCommand, decode_state
+from arms.emulator import LOCKSTEP_COMMAND_WAIT_S, ArmEmulator, EmulatorConfig, StuckJoint
 from arms.servo import ServoParams
 
 from .conftest import free_port, unique_namespace

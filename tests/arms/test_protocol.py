@@ -11,8 +11,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from aerial_interfaces.description import dual_arm_urdf_path
-from aerial_interfaces.bus import PayloadError
 from aerial_interfaces.arm_protocol import (
     HOME_POSITION_RAD,
     JOINT_NAMES,
@@ -26,6 +24,8 @@ from aerial_interfaces.arm_protocol import (
     joint_limits,
     urdf_joint_names,
 )
+from aerial_interfaces.bus import PayloadError
+from aerial_interfaces.description import dual_arm_urdf_path
 
 from .payloads import BAD_PAYLOADS
 

@@ -9,8 +9,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.estimation import EstimatorConfig, MocapSample, StateEstimator, parse_mocap_payload
 from aerial_interfaces.frames import euler_zyx_to_quat, quat_to_matrix
+from companion.estimation import EstimatorConfig, MocapSample, StateEstimator, parse_mocap_payload
 
 G = 9.80665
 W = 1.0  # rad/s of the horizontal circle

@@ -38,8 +38,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mav2
 
 from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
-from companion.flightlog import read_log
 from aerial_interfaces.px4_modes import mode_name
+from companion.flightlog import read_log
 from tests.e2e.stack import REPO, LossyRelay, Stack, free_port
 from tests.e2e.test_companion_e2e import _in_phase, assert_landed_disarmed, events, phases
 

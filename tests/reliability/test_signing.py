@@ -32,9 +32,9 @@ import pytest
 from pymavlink.dialects.v10 import common as mav1
 from pymavlink.dialects.v20 import common as M
 
+from aerial_interfaces.signing_key import ENV_VAR, SigningKeyError, load_signing_key
 from companion.link import LinkTimeout, SigningConfig, VehicleLink
 from companion.link.peer import MiniPx4
-from aerial_interfaces.signing_key import ENV_VAR, SigningKeyError, load_signing_key
 from tests.vehicle_sim.conftest import MavClient, SimLauncher, SimProcess, free_udp_port
 from vehicle_sim.mavlink_frames import iter_candidate_frames
 from vehicle_sim.mavlink_signing import NEW_STREAM_WINDOW, SigningGate, signing_timestamp

@@ -23,8 +23,8 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from aerial_interfaces.bus import Keys, decode_json_object, open_session
 from aerial_interfaces.arm_protocol import decode_state
+from aerial_interfaces.bus import Keys, decode_json_object, open_session
 from companion.arm_client import ArmClient
 from tests.reliability import Proc, free_port, unique_namespace
 

@@ -27,6 +27,7 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from aerial_interfaces.arm_protocol import COUNTER_NAMES, ArmState, ArmStatus  # noqa: E402
 from aerial_interfaces.bus import Keys, open_session  # noqa: E402
 from aerial_interfaces.lockstep import (  # noqa: E402
     ARMS_EMULATOR_PEER,
@@ -37,7 +38,6 @@ from aerial_interfaces.lockstep import (  # noqa: E402
     encode_turn_ack,
     liveliness_key,
 )
-from aerial_interfaces.arm_protocol import COUNTER_NAMES, ArmState, ArmStatus  # noqa: E402
 from vehicle_sim.mavlink_server import LinkConfig  # noqa: E402
 from vehicle_sim.mavlink_telemetry import ONBOARD_RATES_HZ  # noqa: E402
 from vehicle_sim.server import LockstepStartTimeout, ServerConfig, SimServer  # noqa: E402

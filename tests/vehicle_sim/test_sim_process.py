@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 import zenoh
 
-from aerial_interfaces.bus import Keys, open_session
 from aerial_interfaces.arm_protocol import COUNTER_NAMES, ArmState, ArmStatus
+from aerial_interfaces.bus import Keys, open_session
 from vehicle_sim.mavlink_server import LinkConfig
 from vehicle_sim.mavlink_telemetry import ONBOARD_RATES_HZ
 from vehicle_sim.mocap import MocapConfig
