@@ -11,5 +11,10 @@ A real aircraft carries the companion alone; it and the two simulated parts (``v
 * :mod:`aerial_interfaces.signing_key`: the MAVLink 2 signing-key loader;
 * :mod:`aerial_interfaces.description`: the dual-arm URDF and its one parser.
 
-It imports none of ``companion``, ``vehicle_sim`` and ``arms``.
+Every exception it defines derives from :class:`aerial_interfaces.errors.InterfaceError`. It imports
+none of ``companion``, ``vehicle_sim`` and ``arms``.
 """
+
+from aerial_interfaces.errors import InterfaceError
+
+__all__ = ["InterfaceError"]

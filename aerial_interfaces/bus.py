@@ -33,6 +33,8 @@ from typing import Any
 import orjson
 import zenoh
 
+from aerial_interfaces.errors import InterfaceError
+
 DEFAULT_NAMESPACE = "uav1"
 DEFAULT_ARMS_ENDPOINT = "tcp/127.0.0.1:7447"
 ARM_SIDES = ("left", "right")
@@ -41,7 +43,7 @@ _NAMESPACE_RE = re.compile(r"^[A-Za-z0-9_\-]+(/[A-Za-z0-9_\-]+)*$")
 _ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic|unixsock-stream|ws)/.+")
 
 
-class BusConfigError(ValueError):
+class BusConfigError(InterfaceError, ValueError):
     """A Zenoh option (endpoint, namespace, config file) is invalid; the message says which."""
 
 
@@ -164,7 +166,7 @@ def open_session(
 # --------------------------------------------------------------------------------------------
 
 
-class PayloadError(ValueError):
+class PayloadError(InterfaceError, ValueError):
     """A payload on the bus is malformed; the message names the key and the field."""
 
 

@@ -14,12 +14,14 @@ from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 
+from aerial_interfaces.errors import InterfaceError
+
 __all__ = ["DUAL_ARM_URDF", "UrdfError", "UrdfJoint", "dual_arm_urdf_path", "urdf_joints"]
 
 _MOVABLE = ("revolute", "prismatic", "continuous")
 
 
-class UrdfError(ValueError):
+class UrdfError(InterfaceError, ValueError):
     """A URDF that cannot be read, or whose joint is malformed; the message names file and joint."""
 
 

@@ -7,6 +7,8 @@ names are accepted as aliases (``HOLD`` = ``AUTO.LOITER``, ``POSITION`` = ``POSC
 
 from __future__ import annotations
 
+from aerial_interfaces.errors import InterfaceError
+
 __all__ = [
     "MODE_ALIASES",
     "PX4_MODES",
@@ -57,7 +59,7 @@ MODE_ALIASES: dict[str, str] = {
 _BY_CUSTOM_MODE = {(main << 16) | (sub << 24): name for name, (main, sub) in PX4_MODES.items()}
 
 
-class UnknownModeError(ValueError):
+class UnknownModeError(InterfaceError, ValueError):
     """A mode name PX4 does not have; the message lists the valid names."""
 
 

@@ -18,6 +18,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+from aerial_interfaces.errors import InterfaceError
+
 __all__ = [
     "ENV_VAR",
     "KEY_LEN_BYTES",
@@ -36,7 +38,7 @@ _HEX = frozenset(string.hexdigits)
 _MAX_FILE_BYTES = 4096  # a key file is 64 characters and a newline; refuse to read a big file
 
 
-class SigningKeyError(ValueError):
+class SigningKeyError(InterfaceError, ValueError):
     """The signing key is unusable; the message names its source and what is allowed."""
 
 

@@ -4,3 +4,7 @@ The arm bus protocol, the Zenoh plumbing, the lockstep turn protocol and the arm
 live in :mod:`aerial_interfaces`, which the companion and the simulator read as well; this package
 is only the emulator, and nothing outside it imports it.
 """
+
+from arms.errors import ArmsError
+
+__all__ = ["ArmsError"]

@@ -4,4 +4,8 @@ the MAVLink link, the Zenoh arm client, missions, the control loop, flight logs 
 Importing ``companion`` is cheap; heavy modules load on use.
 """
 
+from companion.errors import CompanionError
+
+__all__ = ["CompanionError", "__version__"]
+
 __version__ = "0.1.0"
