@@ -1,6 +1,6 @@
 """Benchmark of one full IK step, printed as ONE JSON object (run by ``make bench``).
 
-* ours: the section 6.4 aerial hierarchy (``companion.tpik.tasks.hierarchies.aerial_case1``: 8
+* ours: the section 6.4 aerial hierarchy (``companion.models.hierarchies.aerial_case1``: 8
   joint limits, 4 virtual walls, global pose of the left end effector, field of view of the
   right camera, centre of mass, manipulability), under-actuated (roll and pitch measured), one
   full step = kinematics update + task evaluation + mode selection + hierarchy (the reference
@@ -30,11 +30,11 @@ import numpy as np
 import pinocchio as pin
 
 from companion.models import AerialConfiguration
+from companion.models.hierarchies import aerial_case1
 from companion.tpik import Hierarchy, MultiRobotSystem, Solver
 from companion.tpik.system import Agent
 from companion.tpik.task import SetBounds
 from companion.tpik.tasks import JointLimitTask, VirtualWallTask
-from companion.tpik.tasks.hierarchies import aerial_case1
 
 DT_S = 0.01
 WARMUP = 200

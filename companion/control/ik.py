@@ -25,7 +25,6 @@ from companion.missions import build_reference
 from companion.missions import schema as S
 from companion.missions.trajectories import AnchoredTrajectory, Trajectory, TrajectorySample
 from companion.models.aerial import AerialConfiguration
-from companion.models.base import RobotConfiguration
 from companion.models.movo import MovoConfiguration
 from companion.tpik import (
     Agent,
@@ -38,6 +37,7 @@ from companion.tpik import (
     warm_up,
 )
 from companion.tpik import tasks as T
+from companion.tpik.configuration import RobotConfiguration
 from companion.tpik.task import Role, table1_priority
 
 __all__ = ["MissionIk", "BoundReference", "make_configuration", "DEFAULT_MAX_VELOCITY"]
@@ -50,7 +50,7 @@ DEFAULT_MAX_VELOCITY = {"linear": 1.0, "angular": 0.8, "torso": 0.2, "joint": 1.
 #: Target w_d of the manipulability task (eq. 44) per platform: above the values the arms reach
 #: (about 0.08 at most on the aerial dual arm), so the task keeps increasing w, but not so far
 #: above that gain * (w_d - w) saturates the velocity bound (the uniform scaling would then slow
-#: every higher-priority task). Same value as companion.tpik.tasks.hierarchies (aerial cases).
+#: every higher-priority task). Same value as companion.models.hierarchies (aerial cases).
 MANIPULABILITY_TARGET = {"aerial_dual_arm": 0.1, "movo": 1.0}
 
 

@@ -10,8 +10,8 @@ import pinocchio as pin
 
 from aerial_interfaces.frames import matrix_to_quat
 from companion.flightlog import TaskRecord, Transform
-from companion.models.base import RobotConfiguration
 from companion.tpik import Solution, Task
+from companion.tpik.configuration import RobotConfiguration
 
 __all__ = ["task_records", "safety_margins", "frame_transforms", "SAFETY_TOLERANCE"]
 

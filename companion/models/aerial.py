@@ -29,8 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from aerial_interfaces.description import dual_arm_urdf_path
 from aerial_interfaces.frames import quat_to_euler_zyx
-
-from .base import ArmInfo, ModelError, RobotConfiguration
+from companion.tpik.configuration import ArmInfo, ModelError, RobotConfiguration
 
 __all__ = ["AerialConfiguration", "AERIAL_ARM_JOINTS", "euler_rate_matrix"]
 

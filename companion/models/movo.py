@@ -47,7 +47,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .base import ArmInfo, RobotConfiguration
+from companion.tpik.configuration import ArmInfo, RobotConfiguration
 
 __all__ = ["MovoConfiguration", "JACO2_DH", "JACO2_LIMITS_DEG", "MOVO_ARM_MOUNTS"]
 

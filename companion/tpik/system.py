@@ -20,13 +20,10 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from companion.tpik.task import Task, TaskError, TaskEval
+from companion.tpik.errors import SystemConfigError, TaskError
+from companion.tpik.task import Task, TaskEval
 
 __all__ = ["Agent", "MultiRobotSystem", "SystemConfigError"]
-
-
-class SystemConfigError(ValueError):
-    """Bad system definition (agents, controlled split)."""
 
 
 @dataclass(frozen=True)

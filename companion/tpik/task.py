@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from companion.tpik.errors import TaskError
+
 __all__ = [
     "Role",
     "Cooperation",
@@ -36,10 +38,6 @@ __all__ = [
     "SetBounds",
     "SetBasedTask",
 ]
-
-
-class TaskError(ValueError):
-    """Bad task definition or evaluation; the message names the task and the field."""
 
 
 class Role(IntEnum):

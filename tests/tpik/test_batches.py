@@ -9,11 +9,11 @@ import math
 import numpy as np
 
 from companion.models import AerialConfiguration
+from companion.models.hierarchies import aerial_case1
 from companion.models.movo import MovoConfiguration
 from companion.tpik import Hierarchy, Solver
 from companion.tpik.task import SetBounds
 from companion.tpik.tasks import JointLimitTask, VirtualWallTask
-from companion.tpik.tasks.hierarchies import aerial_case1
 
 
 def _extra_walls(config: AerialConfiguration, count: int) -> list[VirtualWallTask]:

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from companion.models import AerialConfiguration
+from companion.models.hierarchies import aerial_case1
 from companion.tpik import Agent, Hierarchy, MultiRobotSystem, Solver
-from companion.tpik.tasks.hierarchies import aerial_case1
 
 DT_S = 0.01
 

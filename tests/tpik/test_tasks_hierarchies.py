@@ -7,6 +7,13 @@ import numpy as np
 import pytest
 
 from companion.models import AerialConfiguration, MovoConfiguration
+from companion.models.hierarchies import (
+    aerial_case1,
+    aerial_case2,
+    movo_case1,
+    movo_case2,
+    task_by_name,
+)
 from companion.tpik.task import Cooperation, Role, SetBasedTask, table1_priority
 from companion.tpik.tasks import (
     BaseConfigurationTask,
@@ -18,13 +25,6 @@ from companion.tpik.tasks import (
     PositionTask,
     RelativePoseTask,
     VirtualWallTask,
-)
-from companion.tpik.tasks.hierarchies import (
-    aerial_case1,
-    aerial_case2,
-    movo_case1,
-    movo_case2,
-    task_by_name,
 )
 
 S, OP, OPT = Role.SAFETY, Role.OPERATIONAL, Role.OPTIMIZATION

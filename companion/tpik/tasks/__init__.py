@@ -1,6 +1,7 @@
 """The task library of section 5: one class per task kind, over the contract of
 ``companion.tpik.task``. Every task is built against a robot configuration
-(``companion.models``), reads it in ``evaluate`` and never recomputes kinematics.
+(:class:`companion.tpik.configuration.RobotConfiguration`, which the robots of
+``companion.models`` subclass), reads it in ``evaluate`` and never recomputes kinematics.
 
 Time-varying references: equality tasks expose ``set_reference(desired, rate=None)``, with
 ``desired`` shaped like the task value and ``rate`` like its error (see each class); the mission

@@ -13,8 +13,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from companion.models.base import ModelError, RobotConfiguration
-from companion.tpik.task import TaskError, TaskEval
+from companion.tpik.configuration import ModelError, RobotConfiguration
+from companion.tpik.task import EqualityTask, TaskError, TaskEval
 
 __all__ = [
     "make_eval",
@@ -24,6 +24,7 @@ __all__ = [
     "quaternion_wxyz",
     "quaternion_error",
     "resolve_frame",
+    "ReferencedTask",
 ]
 
 
@@ -131,3 +132,43 @@ def unit(task_name: str, field: str, v: NDArray[np.float64]) -> NDArray[np.float
     if norm < 1e-12:
         raise TaskError(f"task {task_name!r}: field {field!r} is a zero vector")
     return v / norm
+
+
+class ReferencedTask(EqualityTask):
+    """The reference handling shared by the pose tasks (global pose, arm pose, relative pose,
+    position): one copy of ``set_reference`` and ``hold_current``.
+
+    A task of dimension 6 tracks a pose: desired [p (3) m, Q (4) wxyz] (the quaternion made unit
+    with w >= 0) and rate [v (3) m/s, omega (3) rad/s]; any other dimension m tracks a vector:
+    desired (m,) and rate (m,). The frame both are expressed in is the task's (see each class).
+    Until a reference is set, the first evaluation holds the current value
+    (:meth:`hold_current`), so a task built without one holds still. Subclasses set ``dim`` and
+    ``_eval`` (``make_eval``) and implement :meth:`current_reference`.
+    """
+
+    _eval: TaskEval
+    _desired_set: bool = False
+    _desired_floats: tuple[float, ...] = ()
+
+    def current_reference(self) -> NDArray[np.float64]:
+        """The task value at the last update, shaped as ``set_reference``'s ``desired``."""
+        raise NotImplementedError
+
+    def set_reference(self, desired: ArrayLike, rate: ArrayLike | None = None) -> None:
+        """Desired value and its rate (feedforward), in the task's frame (see the class)."""
+        ev = self._eval
+        if self.dim == 6:
+            d = as_vector(self.name, "desired", desired, 7)
+            q = as_unit_quaternion(self.name, "desired quaternion", d[3:])
+            ev.desired[0:3] = d[0:3]
+            ev.desired[3:7] = q
+            ev.feedforward[:] = np.zeros(6) if rate is None else as_vector(self.name, "rate", rate, 6)
+        else:
+            ev.desired[:] = as_vector(self.name, "desired", desired, self.dim)
+            ev.feedforward[:] = 0.0 if rate is None else as_vector(self.name, "rate", rate, self.dim)
+        self._desired_floats = tuple(ev.desired.tolist())
+        self._desired_set = True
+
+    def hold_current(self) -> None:
+        """Make the current value (last update) the desired one, with zero rate."""
+        self.set_reference(self.current_reference())

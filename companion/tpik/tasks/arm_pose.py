@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from companion.models.base import RobotConfiguration
-from companion.tpik.task import EqualityTask, Role, TaskError, TaskEval
+from companion.tpik.configuration import RobotConfiguration
+from companion.tpik.task import Role, TaskError, TaskEval
 
 from ._common import (
-    as_unit_quaternion,
-    as_vector,
+    ReferencedTask,
     check_config,
     make_eval,
     quaternion_error,
@@ -21,7 +20,7 @@ from ._common import (
 __all__ = ["ArmPoseTask"]
 
 
-class ArmPoseTask(EqualityTask):
+class ArmPoseTask(ReferencedTask):
     """sigma = [p_E^B (3) m, Q_E^B (4) wxyz] in the arm base frame F_{*,B}, m = 6.
 
     Jacobian (eq. 32): [J_pos^B; J_ori^B] on the arm's columns, zero on the vehicle and the other
@@ -54,7 +53,7 @@ class ArmPoseTask(EqualityTask):
         self.frame = frame
         self._slot = slot
         self._cols = arm.columns
-        p_b, r_b = config._rigid_placement(arm.base_frame)
+        p_b, r_b = config.rigid_frame_in_vehicle(arm.base_frame)
         self._p_b = p_b
         self._r_bt = r_b.T.copy()
         self._bd = np.zeros((6, 6))
@@ -71,19 +70,10 @@ class ArmPoseTask(EqualityTask):
         r = self._r_bt @ cfg.vehicle_rotation_of(self._slot)
         return p, quaternion_wxyz(r)
 
-    def set_reference(self, desired: ArrayLike, rate: ArrayLike | None = None) -> None:
-        """Desired [p (3) m, Q (4) wxyz] and rate [v (3), omega (3)], in the arm base frame."""
-        d = as_vector(self.name, "desired", desired, 7)
-        q = as_unit_quaternion(self.name, "desired quaternion", d[3:])
-        r = np.zeros(6) if rate is None else as_vector(self.name, "rate", rate, 6)
-        self._eval.desired[0:3] = d[0:3]
-        self._eval.desired[3:7] = q
-        self._eval.feedforward[:] = r
-        self._desired_set = True
-
-    def hold_current(self) -> None:
+    def current_reference(self) -> NDArray[np.float64]:
+        """[p^B (3) m, Q^B (4) wxyz] of the frame in its arm base frame at the last update."""
         p, q = self.pose_in_base()
-        self.set_reference(np.concatenate([p, q]))
+        return np.concatenate([p, q])
 
     def evaluate(self, config: RobotConfiguration) -> TaskEval:
         if config is not self._config:

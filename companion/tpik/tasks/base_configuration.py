@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from companion.models.base import RobotConfiguration
+from companion.tpik.configuration import RobotConfiguration
 from companion.tpik.task import EqualityTask, Role, TaskError, TaskEval
 
 from ._common import as_vector, check_config, make_eval, resolve_frame
@@ -72,7 +72,7 @@ class BaseConfigurationTask(EqualityTask):
         slots: list[int] = []
         if auxiliary == "ee_midpoint":
             slots = [resolve_frame(task_name, config, f) for f in frames]
-            target = [a.name for a in (config._frame_arm[s] for s in slots) if a is not None]
+            target = [a.name for a in (config.carrying_arm(s) for s in slots) if a is not None]
         self.dim = lp.shape[0] + lo.shape[0]
         super().__init__(
             task_name,
@@ -122,7 +122,8 @@ class BaseConfigurationTask(EqualityTask):
         if self.auxiliary == "fixed":
             return self._p_a, self._r_a
         cfg = self._config
-        pl, pr = cfg._v_pos[self._slots[0]], cfg._v_pos[self._slots[1]]
+        v_pos = cfg.frame_positions_in_vehicle
+        pl, pr = v_pos[self._slots[0]], v_pos[self._slots[1]]
         rv = cfg.vehicle_rotation
         d = rv @ (pl - pr)
         dx, dy = float(d[0]), float(d[1])

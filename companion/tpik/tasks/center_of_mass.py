@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from companion.models.base import RobotConfiguration
+from companion.tpik.configuration import RobotConfiguration
 from companion.tpik.task import EqualityTask, Role, TaskEval
 
 from ._com_kernel import com_kernel

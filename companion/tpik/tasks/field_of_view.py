@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from companion.models.base import RobotConfiguration
+from companion.tpik.configuration import RobotConfiguration
 from companion.tpik.task import EqualityTask, Role, TaskError, TaskEval
 
 from ._common import check_config, make_eval, resolve_frame
@@ -53,7 +53,7 @@ class FieldOfViewTask(EqualityTask):
             carm = config.frame_arm(cs)
         except ValueError as exc:
             raise TaskError(f"task {task_name!r}: field 'camera_frame': {exc}") from None
-        tarm = config._frame_arm[ts]
+        tarm = config.carrying_arm(ts)
         target_agents = [tarm.name] if tarm is not None else ["base"]
         self.dim = 2
         super().__init__(
@@ -84,9 +84,11 @@ class FieldOfViewTask(EqualityTask):
             check_config(self, config)
         ev = self._eval
         cs = self._cs
+        v_pos = config.frame_positions_in_vehicle
         if not fov_kernel(
-            config._v_rot[cs], config._v_pos[self._ts], config._v_pos[cs], config.vehicle_rotation,
-            config._v_jac[cs], self._c0, self._c1, ev.value, ev.desired, ev.error, ev.jacobian,
+            config.frame_rotations_in_vehicle[cs], v_pos[self._ts], v_pos[cs],
+            config.vehicle_rotation, config.frame_jacobians_in_vehicle[cs], self._c0, self._c1,
+            ev.value, ev.desired, ev.error, ev.jacobian,
         ):  # fmt: skip
             self._coincident()
         return ev
@@ -104,8 +106,8 @@ class FieldOfViewTask(EqualityTask):
         ev = self._eval
         # Everything in F_V (the error is invariant to the vehicle pose); world only for logs.
         rot = config.vehicle_rotation_of(self._cs)
-        tx, ty, tz = config._v_pos[self._ts].tolist()
-        cx, cy, cz = config._v_pos[self._cs].tolist()
+        tx, ty, tz = config.frame_positions_in_vehicle[self._ts].tolist()
+        cx, cy, cz = config.frame_positions_in_vehicle[self._cs].tolist()
         dx, dy, dz = tx - cx, ty - cy, tz - cz
         norm = math.sqrt(dx * dx + dy * dy + dz * dz)
         if norm < 1e-9:
@@ -140,5 +142,5 @@ class FieldOfViewTask(EqualityTask):
         b = self._b
         b[:] = ((b2x, b2y, b2z), (-b1x, -b1y, -b1z))
         # J^V_ori of the camera's arm columns (config.vehicle_relative), straight into the rows
-        np.matmul(b, config._v_jac[self._cs][3:6, self._cols], out=self._jrows)
+        np.matmul(b, config.frame_jacobians_in_vehicle[self._cs][3:6, self._cols], out=self._jrows)
         return ev

@@ -4,14 +4,13 @@ operational, tight cooperation between the vehicle and the arm carrying the fram
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from companion.models.base import RobotConfiguration
-from companion.tpik.task import EqualityTask, Role, TaskEval
+from companion.tpik.configuration import RobotConfiguration
+from companion.tpik.task import Role, TaskEval
 
 from ._common import (
-    as_unit_quaternion,
-    as_vector,
+    ReferencedTask,
     check_config,
     make_eval,
     quaternion_error,
@@ -23,7 +22,7 @@ from ._pose_kernel import global_pose_kernel
 __all__ = ["GlobalPoseTask"]
 
 
-class GlobalPoseTask(EqualityTask):
+class GlobalPoseTask(ReferencedTask):
     """sigma = [p_E (3) m, Q_E (4) wxyz] of ``frame`` in the world (eq. 27), m = 6.
 
     Jacobian (eq. 30-31): the frame's world Jacobian in zeta coordinates, [I, -S(R_V p^V) T,
@@ -52,7 +51,7 @@ class GlobalPoseTask(EqualityTask):
     ) -> None:
         task_name = name or f"global_pose_{frame}"
         slot = resolve_frame(task_name, config, frame)
-        arm = config._frame_arm[slot]
+        arm = config.carrying_arm(slot)
         agents = ["base"] + ([arm.name] if arm is not None else [])
         self.dim = 6
         super().__init__(
@@ -64,22 +63,11 @@ class GlobalPoseTask(EqualityTask):
         self._eval = make_eval(7, 6, config.n)
         self._desired_set = False
 
-    def set_reference(self, desired: ArrayLike, rate: ArrayLike | None = None) -> None:
-        """Desired pose [p (3) m, Q (4) wxyz] and its rate [v (3) m/s, omega (3) rad/s], world."""
-        d = as_vector(self.name, "desired", desired, 7)
-        q = as_unit_quaternion(self.name, "desired quaternion", d[3:])
-        r = np.zeros(6) if rate is None else as_vector(self.name, "rate", rate, 6)
-        self._eval.desired[0:3] = d[0:3]
-        self._eval.desired[3:7] = q
-        self._eval.feedforward[:] = r
-        self._desired_floats = tuple(self._eval.desired.tolist())
-        self._desired_set = True
-
-    def hold_current(self) -> None:
-        """Make the current pose (last update) the desired one, with zero rate."""
+    def current_reference(self) -> NDArray[np.float64]:
+        """The world pose [p (3) m, Q (4) wxyz] of the frame at the last update."""
         p = self._config.positions[self._slot]
         q = quaternion_wxyz(self._config.rotations[self._slot])
-        self.set_reference(np.concatenate([p, q]))
+        return np.concatenate([p, q])
 
     def evaluate(self, config: RobotConfiguration) -> TaskEval:
         """Value, error and Jacobian (compiled kernel; see :meth:`evaluate_numpy`)."""

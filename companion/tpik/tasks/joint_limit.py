@@ -7,7 +7,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from companion.models.base import ModelError, RobotConfiguration
+from companion.tpik.configuration import ModelError, RobotConfiguration
 from companion.tpik.task import Role, SetBasedTask, SetBounds, TaskError, TaskEval
 
 from ._common import check_config, make_eval
@@ -69,7 +69,7 @@ class JointLimitTask(SetBasedTask):
         self.index = index
         self._eval = make_eval(1, 1, config.n)
         self._eval.jacobian[0, index] = 1.0
-        self._x = config._x
+        self._x = config.x
 
     def evaluate(self, config: RobotConfiguration) -> TaskEval:
         if config is not self._config:
@@ -105,7 +105,7 @@ class _JointLimitBatch:
                      self.values[i : i + 1])
             for i in range(k)
         ]
-        self._x = self._config._x
+        self._x = self._config.x
 
     def evaluate(self, config: RobotConfiguration) -> None:
         if config is not self._config:

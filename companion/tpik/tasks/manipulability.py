@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from companion.models.base import RobotConfiguration
+from companion.tpik.configuration import RobotConfiguration
 from companion.tpik.task import EqualityTask, Role, TaskError, TaskEval
 
 from ._common import as_vector, check_config, make_eval, resolve_frame
@@ -133,10 +133,10 @@ class ManipulabilityTask(EqualityTask):
         grad = self._grad
         if len(self._slots) == 2:  # the copies of r and J_m's arm blocks inside the kernel
             s0, s1 = self._slots
+            v_pos, v_jac = config.frame_positions_in_vehicle, config.frame_jacobians_in_vehicle
             w, ok = manipulability_kernel2(
                 jm, r, self._ori_start, omega, self._wg, self.singular_w, self._col_start,
-                self._col_stop, d_idx, d_omega, grad, config._v_pos[s0], config._v_jac[s0],
-                config._v_pos[s1], config._v_jac[s1],
+                self._col_stop, d_idx, d_omega, grad, v_pos[s0], v_jac[s0], v_pos[s1], v_jac[s1],
             )  # fmt: skip
         else:
             for e, (slot, arm) in enumerate(zip(self._slots, self._arms, strict=True)):

@@ -4,17 +4,17 @@ frame (non-cooperative, as the right end effector of section 6.5)."""
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from companion.models.base import RobotConfiguration
-from companion.tpik.task import EqualityTask, Role, TaskError, TaskEval
+from companion.tpik.configuration import RobotConfiguration
+from companion.tpik.task import Role, TaskError, TaskEval
 
-from ._common import as_vector, check_config, make_eval, resolve_frame
+from ._common import ReferencedTask, check_config, make_eval, resolve_frame
 
 __all__ = ["PositionTask"]
 
 
-class PositionTask(EqualityTask):
+class PositionTask(ReferencedTask):
     """sigma = p_E (3) m of ``frame``, expressed in ``expressed_in``: "world" or "arm_base".
 
     "world": value_agents = vehicle + arm (tight), J = rows 0-2 of the world Jacobian (eq. 31).
@@ -40,7 +40,7 @@ class PositionTask(EqualityTask):
                 f"got {expressed_in!r}"
             )
         slot = resolve_frame(task_name, config, frame)
-        arm = config._frame_arm[slot]
+        arm = config.carrying_arm(slot)
         if expressed_in == "arm_base" and arm is None:
             raise TaskError(f"task {task_name!r}: frame {frame!r} is not on an arm")
         agents = [arm.name] if arm is not None else []
@@ -56,7 +56,7 @@ class PositionTask(EqualityTask):
         self._slot = slot
         self._world = expressed_in == "world"
         if not self._world:
-            p_b, r_b = config._rigid_placement(arm.base_frame)
+            p_b, r_b = config.rigid_frame_in_vehicle(arm.base_frame)
             self._p_b = p_b
             self._r_bt = r_b.T.copy()
             self._cols = arm.columns
@@ -71,14 +71,9 @@ class PositionTask(EqualityTask):
         p_v, _ = cfg.vehicle_relative(self._slot)
         return self._r_bt @ (p_v - self._p_b)
 
-    def set_reference(self, desired: ArrayLike, rate: ArrayLike | None = None) -> None:
-        """Desired position (3) m and velocity (3) m/s, in ``expressed_in``."""
-        self._eval.desired[:] = as_vector(self.name, "desired", desired, 3)
-        self._eval.feedforward[:] = 0.0 if rate is None else as_vector(self.name, "rate", rate, 3)
-        self._desired_set = True
-
-    def hold_current(self) -> None:
-        self.set_reference(self.current())
+    def current_reference(self) -> NDArray[np.float64]:
+        """The position (3,) m at the last update, in ``expressed_in`` (rate: m/s, same frame)."""
+        return self.current()
 
     def evaluate(self, config: RobotConfiguration) -> TaskEval:
         if config is not self._config:

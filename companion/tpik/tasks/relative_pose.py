@@ -3,14 +3,13 @@
 from __future__ import annotations
 
 import numpy as np
-from numpy.typing import ArrayLike
+from numpy.typing import ArrayLike, NDArray
 
-from companion.models.base import RobotConfiguration
-from companion.tpik.task import EqualityTask, Role, TaskError, TaskEval
+from companion.tpik.configuration import RobotConfiguration
+from companion.tpik.task import Role, TaskError, TaskEval
 
 from ._common import (
-    as_unit_quaternion,
-    as_vector,
+    ReferencedTask,
     check_config,
     make_eval,
     quaternion_error,
@@ -21,7 +20,7 @@ from ._common import (
 __all__ = ["RelativePoseTask"]
 
 
-class RelativePoseTask(EqualityTask):
+class RelativePoseTask(ReferencedTask):
     """sigma = [p_R^{L,B} - p_L^{L,B} (3) m, Q_{L,E}^{R,E} (4) wxyz] (eq. 35), m = 6.
 
     Position rows: the right end effector relative to the left, in the left arm base frame.
@@ -64,12 +63,12 @@ class RelativePoseTask(EqualityTask):
         self._config = config
         self._ls, self._rs = ls, rs
         self._lcols, self._rcols = larm.columns, rarm.columns
-        self._a0 = config._n_vehicle
+        self._a0 = config.n_vehicle
         if {larm.name, rarm.name} != set(config.arms) or min(
             larm.columns.start, rarm.columns.start
         ) != self._a0:
             raise TaskError(f"task {task_name!r}: the frames must be on the robot's two arms")
-        _, r_lb = config._rigid_placement(larm.base_frame)
+        _, r_lb = config.rigid_frame_in_vehicle(larm.base_frame)
         self._r_lbt = r_lb.T.copy()
         self._eval = make_eval(7, 6, config.n)
         self._desired_set = False
@@ -84,19 +83,11 @@ class RelativePoseTask(EqualityTask):
         r_rel = r_re_v.T @ cfg.vehicle_rotation_of(self._ls)
         return dp, quaternion_wxyz(r_rel), r_re_v
 
-    def set_reference(self, desired: ArrayLike, rate: ArrayLike | None = None) -> None:
-        """Desired [dp (3) m in F_{L,B}, Q (4) wxyz] and rate [dv (3), domega (3) in F_{R,E}]."""
-        d = as_vector(self.name, "desired", desired, 7)
-        q = as_unit_quaternion(self.name, "desired quaternion", d[3:])
-        r = np.zeros(6) if rate is None else as_vector(self.name, "rate", rate, 6)
-        self._eval.desired[0:3] = d[0:3]
-        self._eval.desired[3:7] = q
-        self._eval.feedforward[:] = r
-        self._desired_set = True
-
-    def hold_current(self) -> None:
+    def current_reference(self) -> NDArray[np.float64]:
+        """[dp (3) m in F_{L,B}, Q_{L,E}^{R,E} (4) wxyz] at the last update (rate: [dv (3),
+        domega (3) in F_{R,E}])."""
         dp, q, _ = self.current()
-        self.set_reference(np.concatenate([dp, q]))
+        return np.concatenate([dp, q])
 
     def evaluate(self, config: RobotConfiguration) -> TaskEval:
         if config is not self._config:
@@ -108,7 +99,8 @@ class RelativePoseTask(EqualityTask):
         # Arm columns of J^V_R - J^V_L: -J_L on the left arm, +J_R on the right (both arms ride
         # on F_V, so the vehicle block is zero).
         a0 = self._a0
-        diff = config._v_jac[self._rs][:, a0:] - config._v_jac[self._ls][:, a0:]
+        v_jac = config.frame_jacobians_in_vehicle
+        diff = v_jac[self._rs][:, a0:] - v_jac[self._ls][:, a0:]
         jac = ev.jacobian
         jac[0:3, a0:] = self._r_lbt @ diff[0:3]
         # Orientation rows in F_{R,E}: R_RE^T (omega_L - omega_R) = -(R_RE^V)^T (diff omega).

@@ -8,7 +8,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
-from companion.models.base import RobotConfiguration
+from companion.tpik.configuration import RobotConfiguration
 from companion.tpik.task import Role, SetBasedTask, SetBounds, TaskError, TaskEval
 
 from ._common import check_config, make_eval, resolve_frame
@@ -83,7 +83,7 @@ class VirtualWallTask(SetBasedTask):
         self.points = pts
         self.normal = normal / norm
         """Unit normal n in the arm base frame (eq. 24)."""
-        p_b, r_b = config._rigid_placement(arm.base_frame)
+        p_b, r_b = config.rigid_frame_in_vehicle(arm.base_frame)
         # sigma = n_V . p_E^V - offset, with n_V = R_B^V n (constant), offset = n.p1 + n_V.p_B^V.
         n_v = r_b @ self.normal
         self._n_v = n_v
@@ -157,7 +157,7 @@ class _WallBatch:
     def evaluate(self, config: RobotConfiguration) -> None:
         if config is not self._config:
             check_config(self._first, config)
-        v_pos, v_jac = config._v_pos, config._v_jac
+        v_pos, v_jac = config.frame_positions_in_vehicle, config.frame_jacobians_in_vehicle
         g = self._groups
         if len(g) == 2:  # walls on two frames (both arms): one compiled call
             (s0, _, _, n0, c0), (s1, _, _, n1, c1) = g
@@ -172,7 +172,7 @@ class _WallBatch:
         """:meth:`evaluate` in numpy, for any number of frames (the kernel's reference)."""
         if config is not self._config:
             check_config(self._first, config)
-        v_pos, v_jac = config._v_pos, config._v_jac
+        v_pos, v_jac = config.frame_positions_in_vehicle, config.frame_jacobians_in_vehicle
         for slot, val, jrows, normals, cols in self._groups:
             np.matmul(normals, v_pos[slot], out=val)
             np.matmul(normals, v_jac[slot][0:3, cols], out=jrows)

@@ -1,6 +1,8 @@
 """One kinematic configuration per control step, shared by every task (pink/mink style).
 
-A :class:`RobotConfiguration` owns a Pinocchio model and its data. :meth:`RobotConfiguration.update`
+The tasks of ``companion.tpik.tasks`` read the robot only through this interface; the concrete
+robots (``companion.models``: the aerial manipulator of section 6, the Movo of section 7)
+subclass it. A :class:`RobotConfiguration` owns a Pinocchio model and its data. :meth:`RobotConfiguration.update`
 takes the paper's state vector (``x`` of eq. 17 for the aerial robot, ``s`` of eq. 53 for the
 Movo) and runs the Pinocchio kinematics **once**: forward kinematics, joint Jacobians, and the
 placement and Jacobian of every tracked frame. Tasks only read from it; ``x`` is read-only.
@@ -25,21 +27,20 @@ origin, rows 3-5 the angular velocity of the frame, in the frame they are expres
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from companion.models._kernels import compose_world_kernel
+from companion.tpik._configuration_kernel import compose_world_kernel
+from companion.tpik.errors import ConfigurationError, ModelError
+from companion.tpik.system import Agent, MultiRobotSystem
 
-__all__ = ["ModelError", "ArmInfo", "RobotConfiguration"]
+__all__ = ["ConfigurationError", "ModelError", "ArmInfo", "RobotConfiguration"]
 
 _LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-
-
-class ModelError(ValueError):
-    """Bad use of a robot model: unknown frame or joint name, bad state vector."""
 
 
 @dataclass(frozen=True)
@@ -221,6 +222,34 @@ class RobotConfiguration:
                 f"{', '.join(a.ee_frame for a in self.arms.values())}"
             )
         return arm
+
+    def carrying_arm(self, slot: int) -> ArmInfo | None:
+        """The arm that carries tracked frame ``slot``, or None for a frame rigid on the vehicle."""
+        return self._frame_arm[slot]
+
+    @property
+    def n_vehicle(self) -> int:
+        """Number of vehicle state variables: the leading block of x and zeta (6 for both robots)."""
+        return self._n_vehicle
+
+    @property
+    def frame_positions_in_vehicle(self) -> Sequence[NDArray[np.float64]]:
+        """p^V (3,) m of every tracked frame in F_V, by slot, at the last :meth:`update`.
+
+        Pinocchio's arrays, no copy: valid until the next update (index it each step)."""
+        return self._v_pos
+
+    @property
+    def frame_rotations_in_vehicle(self) -> Sequence[NDArray[np.float64]]:
+        """R^V (3, 3) of every tracked frame relative to F_V, by slot (no copy, this step)."""
+        return self._v_rot
+
+    @property
+    def frame_jacobians_in_vehicle(self) -> Sequence[NDArray[np.float64]]:
+        """Pinocchio's frame Jacobian (6, nv) with F_V at the origin, by slot: rows linear then
+        angular velocity in F_V (LOCAL_WORLD_ALIGNED); its arm columns are J^V of eq. 25, 32,
+        36, 40 (see :meth:`vehicle_relative`). No copy, valid this step."""
+        return self._v_jac
 
     def vehicle_relative(self, slot: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """(p^V (3,), J^V (6, n_arm)) of tracked frame ``slot`` on an arm, in the vehicle frame.
@@ -509,10 +538,8 @@ class RobotConfiguration:
         hi = np.where(np.isfinite(self.state_upper), self.state_upper - margin_rad, 1.0)
         return lo + (hi - lo) * rng.random(self.n)
 
-    def make_system(self):  # -> companion.tpik.system.MultiRobotSystem
+    def make_system(self) -> MultiRobotSystem:
         """The solver's MultiRobotSystem for this robot: agents and the controlled split (eq. 4)."""
-        from companion.tpik.system import Agent, MultiRobotSystem
-
         agents = [Agent(n, s) for n, s in zip(self.agent_names, self.agent_sizes, strict=True)]
         return MultiRobotSystem(agents, controlled=self.controlled_indices)
 

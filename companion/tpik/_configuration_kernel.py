@@ -1,7 +1,7 @@
 """Compiled (numba) kernel of the models: world quantities of a tracked frame in one call.
 
 Compiled with ``cache=True`` (see ``companion.tpik._kernels``); the numpy form is
-``RobotConfiguration._compose_world_numpy`` (the tests compare the two).
+``RobotConfiguration._compose_world_numpy`` (``companion.tpik.configuration``) (the tests compare the two).
 """
 
 from __future__ import annotations

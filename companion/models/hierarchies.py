@@ -8,6 +8,10 @@
   around each arm base), relative pose, global pose.
 * :func:`movo_case2` - section 7.2: 7.1 plus the base configuration optimization (eq. 54).
 
+They live beside the robot models, not in ``companion.tpik`` (which knows no robot); the
+missions (``companion/missions/*.yaml``) state the same hierarchies as data, and
+tests/companion/test_hierarchies_missions.py checks that the two agree.
+
 Each returns the tasks in the paper's order. Every task's cooperation class and Table 1 default
 priority follow from its declared agents; with ``paper_levels=True`` (default) each task also gets
 an explicit priority equal to the paper's level number, because Table 1 ties tasks the paper
@@ -44,16 +48,17 @@ from numpy.typing import ArrayLike
 from companion.models.aerial import AERIAL_ARM_JOINTS, AerialConfiguration
 from companion.models.movo import MovoConfiguration
 from companion.tpik.task import SetBounds, Task, TaskError
-
-from .base_configuration import BaseConfigurationTask
-from .center_of_mass import CenterOfMassTask
-from .field_of_view import FieldOfViewTask
-from .global_pose import GlobalPoseTask
-from .joint_limit import JointLimitTask
-from .manipulability import ManipulabilityTask
-from .position import PositionTask
-from .relative_pose import RelativePoseTask
-from .virtual_wall import VirtualWallTask
+from companion.tpik.tasks import (
+    BaseConfigurationTask,
+    CenterOfMassTask,
+    FieldOfViewTask,
+    GlobalPoseTask,
+    JointLimitTask,
+    ManipulabilityTask,
+    PositionTask,
+    RelativePoseTask,
+    VirtualWallTask,
+)
 
 __all__ = [
     "JOINT_SAFETY_MARGIN_RAD",
