@@ -21,7 +21,7 @@ from typing import Any
 import zenoh
 
 from aerial_interfaces.bus import DEFAULT_NAMESPACE, Clock, Keys, PayloadError, validate_namespace
-from companion.estimation import StateEstimator, parse_mocap_payload
+from companion.estimation import MocapSample, StateEstimator, parse_mocap_payload
 
 __all__ = ["MocapClient"]
 
@@ -50,6 +50,9 @@ class MocapClient:
         self.malformed = 0
         self.last_error: str | None = None
         self.last_seq: int | None = None
+        #: the newest well-formed sample, as captured (what the companion forwards to the
+        #: autopilot as vision: the sensor's sample, never the fused estimate)
+        self.latest_sample: MocapSample | None = None
         #: called as ``on_sample(seq, arrival_monotonic_s, stamp_s)`` after each accepted sample (the
         #: control loop uses it to run right after a fresh sample: low mocap-to-setpoint latency)
         self._on_sample = on_sample
@@ -126,6 +129,8 @@ class MocapClient:
                 self.received += 1
                 self.accepted += int(ok)
                 self.last_seq = parsed.seq if self.last_seq is None else max(self.last_seq, parsed.seq)
+                if self.latest_sample is None or parsed.seq > self.latest_sample.seq:
+                    self.latest_sample = parsed
             if ok and self._on_sample is not None:
                 self._on_sample(parsed.seq, arrival, parsed.stamp)
             if self._on_processed is not None:

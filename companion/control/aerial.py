@@ -73,6 +73,7 @@ from companion.control.runner import RunResult, StepRecorder
 from companion.control.supervisor import Failsafe, Health
 from companion.control.ticks import LOCKSTEP_STALL_S, LockstepTicks, TickClock
 from companion.estimation import EstimatorConfig, StateEstimate, StateEstimator
+from companion.events import EventCode, estimation_code, link_code
 from companion.flightlog import FlightLogWriter
 from companion.link import CommandError, LinkError, LinkEvent, VehicleLink
 from companion.link._mav import mavlink
@@ -88,15 +89,27 @@ from companion.link.requests import (
     takeoff_request,
 )
 from companion.link.vehicle import CONTROL_STREAMS_HZ
+from companion.link.vision import VisionForwarder
 from companion.missions import schema as S
 from companion.mocap_client import MocapClient
 
 __all__ = ["AerialOptions", "AerialRunner", "MissionAborted", "VehicleTakenOver", "MAX_REFERENCE_LEAD_M",
-           "OFFBOARD_PAUSE_S", "left_offboard_by_our_pause"]
+           "OFFBOARD_PAUSE_S", "forward_vision", "left_offboard_by_our_pause"]
 
 #: How far the integrated vehicle position reference may lead the measured position [m].
 MAX_REFERENCE_LEAD_M = 0.25
 SIDES = ("left", "right")
+
+
+def forward_vision(mocap: MocapClient, vision: VisionForwarder) -> bool:
+    """The loop's vision step, at every tick: forward the newest motion-capture sample to the
+    autopilot as it was captured (position, attitude, capture stamp), never the fused estimate;
+    that one holds PX4's own ATTITUDE, and EKF2 would fuse its own attitude back as vision.
+    The forwarder sends each sample once, at most at its rate limit. Returns True if one was sent."""
+    sample = mocap.latest_sample
+    if sample is None:
+        return False
+    return vision.forward_mocap(sample.seq, sample.stamp, sample.position_ned, sample.quaternion_wxyz)
 
 
 class MissionAborted(RuntimeError):
@@ -165,8 +178,9 @@ class AerialRunner:
         self._hold_joints: dict[str, NDArray[np.float64]] | None = None
 
     # ------------------------------------------------------------------ plumbing
-    def _event(self, message: str, level: str = "INFO", name: str = "companion") -> None:
-        self.log.event(self._now(), message, level=level, name=name)
+    def _event(self, code: EventCode, message: str, level: str = "INFO", name: str = "companion") -> None:
+        """An ``/events`` record: its stable ``code`` (companion/events.py) and the message."""
+        self.log.event(self._now(), message, code=code, level=level, name=name)
 
     def _now(self) -> float:
         return self.clock.now()
@@ -200,7 +214,8 @@ class AerialRunner:
         est_cfg = EstimatorConfig(mocap_timeout_s=o.mocap_timeout_s)
         self.estimator = StateEstimator(
             est_cfg, clock=self.clock,
-            on_event=lambda kind, msg, level: self._event(f"{kind}: {msg}", level.upper(), "companion.estimation"),
+            on_event=lambda kind, msg, level: self._event(estimation_code(kind), f"{kind}: {msg}", level.upper(),
+                                                          "companion.estimation"),
         )
         self._mocap_last: tuple[int, float] = (-1, 0.0)
 
@@ -229,7 +244,8 @@ class AerialRunner:
         conn.subscribe("HEARTBEAT", self._on_heartbeat)
         conn.subscribe("HIL_STATE_QUATERNION", self._on_truth)
         self.link.telemetry.add_statustext_listener(
-            lambda st: self._event(f"autopilot: {st.text}", "WARNING" if st.severity <= 4 else "INFO", "px4")
+            lambda st: self._event(EventCode.AUTOPILOT_STATUSTEXT, f"autopilot: {st.text}",
+                                   "WARNING" if st.severity <= 4 else "INFO", "px4")
         )
         self._truth_t = -1.0
         self._truth_new = False
@@ -252,7 +268,7 @@ class AerialRunner:
     def _on_link_event(self, ev: LinkEvent) -> None:
         level = {"info": "INFO", "warning": "WARNING", "error": "ERROR"}.get(ev.level, "INFO")
         if getattr(self, "log", None) is not None:
-            self._event(f"{ev.kind}: {ev.message}", level, "companion.link")
+            self._event(link_code(ev.kind), f"{ev.kind}: {ev.message}", level, "companion.link")
 
     def _on_heartbeat(self, msg: Any, _t: float) -> None:
         if msg.get_srcComponent() != 1 or getattr(self, "log", None) is None:
@@ -352,8 +368,6 @@ class AerialRunner:
             v = self.arms.joint_velocities(side)
             joints[side] = {"position": [] if p is None else p.tolist(), "velocity": [] if v is None else v.tolist()}
         self.log.state_joints(t, joints["left"], joints["right"])
-        if est.valid:
-            self.link.vision.send_pose(t, est.position_ned, est.quaternion_wxyz, est.velocity_ned, est.body_rates_frd_rad_s)
 
     # ------------------------------------------------------------------ loop helpers
     def _pump(self, tick: Any = None) -> None:
@@ -369,9 +383,13 @@ class AerialRunner:
             self.link.connection.pump()
             self.mocap.pump()
             self.arms.pump()
+        self._forward_vision()
         self.link.connection.service()
         self.requests.poll()
         self._log_truth()
+
+    def _forward_vision(self) -> None:
+        forward_vision(self.mocap, self.link.vision)
 
     def _end_tick(self) -> None:
         """The tick's last act: keep PX4's offboard watchdog fed (the stream rate, in the loop's
@@ -427,7 +445,7 @@ class AerialRunner:
         if self.lockstep or not self.bus_clock.lockstep:
             return False
         self.lockstep = True
-        self._event("the simulator runs in lockstep: the loop now takes its ticks")
+        self._event(EventCode.CLOCK_LOCKSTEP_JOINED, "the simulator runs in lockstep: the loop now takes its ticks")
         self.ticks.join(self.dt)
         tick = self.ticks.next_tick(None)
         if tick is not None:
@@ -564,10 +582,12 @@ class AerialRunner:
             if req.error is None:
                 self._vehicle_holding = True
                 self.policy.vehicle_holding()
-                self._event("failsafe: vehicle holding (AUTO.LOITER)", "WARNING", "companion.failsafe")
+                self._event(EventCode.HOLD_CONFIRMED, "failsafe: vehicle holding (AUTO.LOITER)", "WARNING",
+                            "companion.failsafe")
             else:
                 self._hold_retry_at = self._now() + 1.0
-                self._event(f"failsafe: hold refused: {req.error}", "ERROR", "companion.failsafe")
+                self._event(EventCode.HOLD_REFUSED, f"failsafe: hold refused: {req.error}", "ERROR",
+                            "companion.failsafe")
         if self._vehicle_holding or not self.link.link_ok or self._hold_request is not None:
             return
         if self._now() < self._hold_retry_at:
@@ -631,7 +651,7 @@ class AerialRunner:
             if hb is not None and hb.mode == "OFFBOARD":
                 self.policy.entered_offboard()
         self._vehicle_holding = False
-        self._event("failsafe cleared: mission resumes", "WARNING", "companion.failsafe")
+        self._event(EventCode.HOLD_CLEARED, "failsafe cleared: mission resumes", "WARNING", "companion.failsafe")
 
     def _land_now(self, reason: str) -> None:
         """Land (AUTO.LAND) and wait for PX4's auto-disarm; the request is repeated while the
@@ -651,9 +671,11 @@ class AerialRunner:
                 break
             if pending is not None and pending.done:
                 if pending.error is None:
-                    self._event("failsafe: landing (AUTO.LAND)", "WARNING", "companion.failsafe")
+                    self._event(EventCode.FAILSAFE_LAND_CONFIRMED, "failsafe: landing (AUTO.LAND)", "WARNING",
+                                "companion.failsafe")
                 else:
-                    self._event(f"failsafe: land refused: {pending.error}", "ERROR", "companion.failsafe")
+                    self._event(EventCode.FAILSAFE_LAND_REFUSED, f"failsafe: land refused: {pending.error}",
+                                "ERROR", "companion.failsafe")
                 pending = None
             if (pending is None and self._now() >= next_request and (hb is None or hb.mode != "AUTO.LAND")
                     and self.link.link_ok):
@@ -686,6 +708,7 @@ class AerialRunner:
         self._hold_joints = None
         self._freeze_arms()
         self._event(
+            EventCode.OFFBOARD_TAKEN_OVER,
             f"the vehicle left OFFBOARD for {mode} without the companion asking (a pilot, a ground "
             "station or the autopilot's failsafe): the companion stops commanding it and does not take "
             "it back; the arms hold where they are", "ERROR", "companion.failsafe")
@@ -716,7 +739,8 @@ class AerialRunner:
                               "offboard-loss timeout: the autopilot held; OFFBOARD requested again")
             self.policy.left_offboard()
             self._enter_offboard_here(self._estimate())
-            self._event("failsafe cleared: OFFBOARD again after the autopilot's offboard-loss hold",
+            self._event(EventCode.OFFBOARD_RETAKEN,
+                        "failsafe cleared: OFFBOARD again after the autopilot's offboard-loss hold",
                         "WARNING", "companion.failsafe")
             return False
         if action is Action.RETAKE_OWN_HOLD:
@@ -724,7 +748,8 @@ class AerialRunner:
             # effect late, or PX4's offboard-loss Hold of the link loss just ended (its heartbeat
             # came after the resume): not a takeover; OFFBOARD again
             self.policy.left_offboard()
-            self._event("the vehicle holds (AUTO.LOITER) after the failsafe cleared: our own hold request "
+            self._event(EventCode.OFFBOARD_OWN_HOLD_RETAKEN,
+                        "the vehicle holds (AUTO.LOITER) after the failsafe cleared: our own hold request "
                         "or PX4's offboard-loss hold of the link loss; OFFBOARD requested again", "WARNING",
                         "companion.failsafe")
             self._enter_offboard_here(self._estimate())
@@ -738,7 +763,8 @@ class AerialRunner:
         if action is Action.HOLD:
             if decision.new_failsafes and not self._holding_announced:
                 self._holding_announced = True
-                self._event(f"failsafe: holding ({', '.join(f.value for f in self.policy.active)})", "WARNING",
+                self._event(EventCode.HOLD_STARTED,
+                            f"failsafe: holding ({', '.join(f.value for f in self.policy.active)})", "WARNING",
                             "companion.failsafe")
             self._freeze_arms()
             self._hold_vehicle()
@@ -772,17 +798,17 @@ class AerialRunner:
         except MissionAborted as exc:
             success, reason = False, str(exc)
             if getattr(self, "log", None) is not None:
-                self._event(f"mission aborted: {exc}", "ERROR")
+                self._event(EventCode.MISSION_ABORTED, f"mission aborted: {exc}", "ERROR")
                 if self.opts.stop_event.is_set() and self.phase != "preflight":
                     self._try_land()  # Ctrl-C/SIGTERM in flight: land, as the console says
         except (LinkError, CommandError) as exc:
             success, reason = False, f"{type(exc).__name__}: {exc}"
             if getattr(self, "log", None) is not None:
-                self._event(f"mission aborted: {reason}", "ERROR")
+                self._event(EventCode.MISSION_ABORTED, f"mission aborted: {reason}", "ERROR")
                 self._try_land()
         except BaseException as exc:
             if getattr(self, "log", None) is not None:
-                self._event(f"mission aborted: {exc!r}", "FATAL")
+                self._event(EventCode.MISSION_ABORTED, f"mission aborted: {exc!r}", "FATAL")
                 self._try_land()
                 self.log.close(success=False, reason=f"aborted: {exc!r}", steps=self.recorder.step if self.recorder else 0, t=self._now())
             self._close()
@@ -790,7 +816,7 @@ class AerialRunner:
         steps = self.recorder.step if self.recorder else 0
         t_end = self._now() if getattr(self, "clock", None) else 0.0
         if getattr(self, "log", None) is not None:
-            self._event(f"inputs: {self._input_stats()}")
+            self._event(EventCode.MISSION_INPUTS, f"inputs: {self._input_stats()}")
             self.log.close(success=success, reason=reason, steps=steps, t=t_end)
         self._close()
         rec = self.recorder
@@ -864,11 +890,12 @@ class AerialRunner:
         self._t_start = self._now()
         refused = self._request_streams()
         if refused:
-            self._event(f"telemetry streams not set: {', '.join(sorted(refused))} (the autopilot's rates stay)",
+            self._event(EventCode.VEHICLE_STREAMS_NOT_SET,
+                        f"telemetry streams not set: {', '.join(sorted(refused))} (the autopilot's rates stay)",
                         "WARNING")
         self._wait("the vehicle's telemetry", lambda: tm.heartbeat is not None and tm.attitude is not None, o.connect_timeout_s)
         hb = tm.heartbeat
-        self._event(f"vehicle: {hb.mode}, {'armed' if hb.armed else 'disarmed'}")
+        self._event(EventCode.VEHICLE_STATE, f"vehicle: {hb.mode}, {'armed' if hb.armed else 'disarmed'}")
         taking_over = False
         if hb.armed:
             if not o.resume:
@@ -878,7 +905,7 @@ class AerialRunner:
                     "phase after take-off)"
                 )
             taking_over = True
-            self._event(f"--resume: taking over the vehicle in {hb.mode}", "WARNING")
+            self._event(EventCode.VEHICLE_RESUME_TAKEOVER, f"--resume: taking over the vehicle in {hb.mode}", "WARNING")
         hold_arms = self._hold_measured_arms if taking_over else self._hold_home_arms
         self._wait("a valid motion-capture estimate", lambda: self._estimate().valid and not self._estimate().mocap_lost,
                    o.connect_timeout_s, hold_arms)
@@ -891,7 +918,7 @@ class AerialRunner:
             e = self._estimate()
             self._yaw_ref_ned = e.yaw_rad
             self._enter_offboard_here(e)
-            self._event("OFFBOARD: the companion is in control (resumed)")
+            self._event(EventCode.OFFBOARD_ENTERED, "OFFBOARD: the companion is in control (resumed)")
         for phase in phases:
             self._check_stop()
             getattr(self, f"_phase_{phase.type}")(phase)
@@ -913,14 +940,15 @@ class AerialRunner:
             s = tm.sys_status
             if s is not None and (not s.sensors_present & bit or s.prearm_ok):
                 if said:
-                    self._event(f"pre-arm checks passed after {self._now() - t0:.2f} s")
+                    self._event(EventCode.VEHICLE_PREARM_PASSED, f"pre-arm checks passed after {self._now() - t0:.2f} s")
                 return
             waited = self._now() - t0
             if (s is None and waited > 2.0) or waited > self.opts.connect_timeout_s or time.monotonic() > wall_end:
                 return
             if s is not None and not said:
                 said = True
-                self._event("waiting for the vehicle's pre-arm checks (SYS_STATUS: not armable yet)")
+                self._event(EventCode.VEHICLE_PREARM_WAITING,
+                            "waiting for the vehicle's pre-arm checks (SYS_STATUS: not armable yet)")
             self._check_stop()
             self._hold_home_arms()
             nxt = self._tick(nxt)
@@ -959,7 +987,7 @@ class AerialRunner:
         e = self._estimate()
         self._yaw_ref_ned = e.yaw_rad
         self._enter_offboard_here(e)
-        self._event("OFFBOARD: the companion is in control")
+        self._event(EventCode.OFFBOARD_ENTERED, "OFFBOARD: the companion is in control")
 
     def _phase_move_to_start(self, phase: S.MoveToStartPhase) -> None:
         self._set_phase("move_to_start")
@@ -1119,4 +1147,4 @@ class AerialRunner:
         self._run_request(land_request(), each)
         self._wait("landing and auto-disarm", lambda: tm.heartbeat is not None and not tm.heartbeat.armed,
                    self.opts.phase_timeout_s, each)
-        self._event("landed and disarmed")
+        self._event(EventCode.VEHICLE_LANDED, "landed and disarmed")

@@ -7,7 +7,7 @@
 * :mod:`~companion.link.commands`: COMMAND_LONG/ACK with retries and typed errors, modes;
 * :mod:`~aerial_interfaces.px4_modes`: PX4 custom_mode <-> names;
 * :mod:`~companion.link.offboard`: the SET_POSITION_TARGET_LOCAL_NED keep-alive stream;
-* :mod:`~companion.link.vision`: ODOMETRY (vision) forwarding for EKF2;
+* :mod:`~companion.link.vision`: the motion-capture sample to EKF2 (VISION_POSITION_ESTIMATE);
 * :mod:`~companion.link.vehicle`: :class:`VehicleLink`, all of the above together.
 """
 

@@ -13,7 +13,7 @@ Typical use::
         link.start_offboard()              # stream first, then OFFBOARD (ACK + heartbeat)
         while flying:
             link.offboard.set_setpoint(...)  # from the control loop; streamed at 50 Hz
-            link.vision.send_pose(...)       # rate-limited to 30 Hz
+            link.vision.forward_mocap(...)   # the mocap sample, rate-limited to 30 Hz
             tm = link.telemetry.snapshot()
         link.commands.land()
 """
@@ -73,7 +73,7 @@ class VehicleLink:
         url: MAVSDK-style URL (see :mod:`companion.link.url`).
         link_timeout_s: heartbeat silence that declares the link lost [s] (1.5).
         setpoint_rate_hz: offboard stream rate [Hz] (50).
-        vision_rate_hz: ODOMETRY rate limit [Hz] (30).
+        vision_rate_hz: vision (VISION_POSITION_ESTIMATE) rate limit [Hz] (30).
         on_event: called with every :class:`LinkEvent`.
         on_link_state: called with (LinkState, time_s) on link loss and recovery.
         sim_clock: the simulation clock against a simulator (heartbeat ages and mode-change

@@ -1,4 +1,14 @@
-"""Mocap forwarding: the fused pose to the autopilot as ODOMETRY, as PX4's EKF2 fuses it.
+"""Mocap forwarding: the motion-capture sample to the autopilot, as PX4's EKF2 fuses it.
+
+What the companion forwards is the *sensor's* sample, never its own fused estimate: that
+estimate is built from PX4's ATTITUDE and HIGHRES_IMU, so forwarding it would make EKF2 fuse
+its own attitude back as vision. UAL and MAVROS (``vision_pose``) forward the raw pose the same
+way. :meth:`VisionForwarder.forward_mocap` sends each new sample as VISION_POSITION_ESTIMATE
+(PX4 ``mavlink_receiver.cpp``, ``handle_message_vision_position_estimate``: position in
+LOCAL_NED, attitude as roll/pitch/yaw, ``usec`` the capture time), at most ``rate_hz`` a second.
+
+:meth:`VisionForwarder.send_pose` (ODOMETRY, with velocity) is kept for a source that measures
+velocity too (a VIO camera); the control loop does not use it.
 
 EKF2 fuses ODOMETRY only with ``estimator_type`` MAV_ESTIMATOR_TYPE_VISION (2) (MOCAP is not
 fused), the pose in ``frame_id`` MAV_FRAME_LOCAL_NED (1) and the velocity in ``child_frame_id``
@@ -19,7 +29,7 @@ from collections.abc import Callable, Sequence
 
 import numpy as np
 
-from aerial_interfaces.frames import quat_to_matrix
+from aerial_interfaces.frames import quat_to_euler_zyx, quat_to_matrix
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
 
@@ -74,10 +84,63 @@ class VisionForwarder:
         self.skipped_count = 0
         self.refused_count = 0
         self.reset_counter = 0
+        #: ``seq`` of the newest mocap sample forwarded (:meth:`forward_mocap`), None before one
+        self.last_forwarded_seq: int | None = None
 
     def mark_reset(self) -> None:
         """Tell EKF2 the pose jumped (re-initialised estimate): increments ``reset_counter``."""
         self.reset_counter = (self.reset_counter + 1) % 256
+
+    def _rate_allows(self) -> bool:
+        now = self.time_source()
+        with self._lock:
+            if self._last_send_wall is not None and now - self._last_send_wall < 1.0 / self.rate_hz:
+                self.skipped_count += 1
+                return False
+            self._last_send_wall = now
+        return True
+
+    def forward_mocap(
+        self,
+        seq: int,
+        stamp_s: float,
+        position_ned: Sequence[float],
+        quaternion_wxyz: Sequence[float],
+    ) -> bool:
+        """Forward one motion-capture sample as VISION_POSITION_ESTIMATE unless it is not newer
+        than the last one forwarded, or one went out less than 1/rate_hz ago. Returns True if sent.
+
+        Args:
+            seq: the sample's ``seq`` on ``{ns}/mocap/pose`` (only a newer one is forwarded).
+            stamp_s: its capture time [s, sim clock], sent as ``usec``.
+            position_ned: body origin in LOCAL_NED [m], as captured.
+            quaternion_wxyz: attitude of body FRD in NED, as captured (sent as Z-Y-X Euler angles).
+        """
+        if self.last_forwarded_seq is not None and seq <= self.last_forwarded_seq:
+            return False
+        p = np.asarray(position_ned, dtype=float).reshape(-1)
+        q = np.asarray(quaternion_wxyz, dtype=float).reshape(-1)
+        if (p.shape != (3,) or q.shape != (4,) or not math.isfinite(stamp_s) or stamp_s < 0
+                or not (np.all(np.isfinite(p)) and np.all(np.isfinite(q)))
+                or not 0.5 < np.linalg.norm(q) < 1.5):
+            self.refused_count += 1
+            return False
+        if not self._rate_allows():
+            return False
+        self.last_forwarded_seq = int(seq)
+        roll_rad, pitch_rad, yaw_rad = quat_to_euler_zyx(q / np.linalg.norm(q))
+        conn = self.connection
+        msg = conn.mav.vision_position_estimate_encode(
+            int(round(stamp_s * 1e6)),
+            float(p[0]), float(p[1]), float(p[2]),
+            float(roll_rad), float(pitch_rad), float(yaw_rad),
+            self._pose_cov,
+            self.reset_counter,
+        )
+        if conn.send(msg):
+            self.sent_count += 1
+            return True
+        return False
 
     def send_pose(
         self,
@@ -109,12 +172,8 @@ class VisionForwarder:
                 or not 0.5 < np.linalg.norm(q) < 1.5):
             self.refused_count += 1
             return False
-        now = self.time_source()
-        with self._lock:
-            if self._last_send_wall is not None and now - self._last_send_wall < 1.0 / self.rate_hz:
-                self.skipped_count += 1
-                return False
-            self._last_send_wall = now
+        if not self._rate_allows():
+            return False
         q = q / np.linalg.norm(q)
         v_body = quat_to_matrix(q).T @ v
         conn = self.connection
