@@ -8,6 +8,13 @@ Public API (what the control loop uses)::
         ref = build_reference(mission, task)                     # Trajectory or None ("initial")
         sample = ref.evaluate(t_s) if ref else None              # position, velocity, orientation...
 
+One concept per module: :mod:`~companion.missions.schema` (the file format),
+:mod:`~companion.missions.yaml_lines` (YAML with line numbers), :mod:`~companion.missions.translate`
+(pydantic errors as issues), :mod:`~companion.missions.semantics` (checks against the robot model of
+:mod:`~companion.missions.platforms`), :mod:`~companion.missions.loader` (the three steps),
+:mod:`~companion.missions.references` and :mod:`~companion.missions.trajectories` (the references),
+:mod:`~companion.missions.summary` and :mod:`~companion.missions.issues` (what is reported).
+
 The names are loaded on first use (PEP 562), so importing ``companion.missions.cli`` for the
 command line does not import pydantic and the IK package.
 """
@@ -22,15 +29,15 @@ _EXPORTS = {
     "task_role": "companion.missions.schema",
     "task_cooperation": "companion.missions.schema",
     "task_priority": "companion.missions.schema",
-    "MissionError": "companion.missions.loader",
-    "MissionIssue": "companion.missions.loader",
+    "MissionError": "companion.missions.issues",
+    "MissionIssue": "companion.missions.issues",
     "load_mission": "companion.missions.loader",
     "load_mission_text": "companion.missions.loader",
     "check_mission_text": "companion.missions.loader",
-    "platform_model": "companion.missions.loader",
-    "build_reference": "companion.missions.loader",
-    "build_trajectory": "companion.missions.loader",
-    "summarize": "companion.missions.loader",
+    "platform_model": "companion.missions.platforms",
+    "build_reference": "companion.missions.references",
+    "build_trajectory": "companion.missions.references",
+    "summarize": "companion.missions.summary",
     "Trajectory": "companion.missions.trajectories",
     "TrajectorySample": "companion.missions.trajectories",
     "TrajectoryError": "companion.missions.trajectories",

@@ -34,7 +34,9 @@ def check(
 ) -> None:
     """Validate FILE without flying: exit 0 and print a summary when valid, exit 2 and list every
     error (file:line: field: what is allowed) when not."""
-    from companion.missions.loader import MissionError, load_mission, summarize
+    from companion.missions.issues import MissionError
+    from companion.missions.loader import load_mission
+    from companion.missions.summary import summarize
 
     try:
         mission = load_mission(file, urdf_path=urdf)

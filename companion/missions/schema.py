@@ -7,8 +7,8 @@ docs/missions.md for a walk-through; ``companion mission schema`` prints the JSO
 
 This module checks the structure (types, ranges, unknown keys). The checks that need the whole
 mission or the robot model (threshold order, joint names against the URDF, phase order,
-references to trajectories) live in :mod:`companion.missions.loader`, which reports every error
-with the file, the line and the field.
+references to trajectories) live in :mod:`companion.missions.semantics`; :mod:`companion.missions.loader`
+runs both and reports every error with the file, the line and the field.
 
 Units: metres, seconds, radians unless the name says otherwise (``_deg``, ``_hz``, ``_m_s``).
 Frames: ``world_ned`` (local NED, the autopilot's frame), ``world_nwu`` (its z-up twin used by the
