@@ -665,7 +665,7 @@ def test_misdeclared_cooperation_is_caught():
 
 @pytest.mark.parametrize("seed", range(3))
 def test_compiled_kernels_equal_the_numpy_reference(seed):
-    from companion.tpik.solver import select_mode_numpy, solve_mode_numpy
+    from companion.tpik.reference import select_mode_numpy, solve_mode_numpy
 
     rng = np.random.default_rng(4000 + seed)
     for family in ("box", "generic"):

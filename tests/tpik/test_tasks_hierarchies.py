@@ -172,7 +172,7 @@ def test_movo_tray_relative_pose_and_base_target():
 
 def test_factories_with_the_solver():
     """The hierarchies build and solve with the project's solver (its checks enabled)."""
-    from companion.tpik.solver import Hierarchy, Solver
+    from companion.tpik import Hierarchy, Solver
 
     for case, factory in FACTORIES.items():
         config = _config(case)
