@@ -15,12 +15,13 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from companion.errors import CompanionError
 from companion.flightlog.reader import FlightLog
 
 __all__ = ["flatten", "export_csv", "ExportError"]
 
 
-class ExportError(ValueError):
+class ExportError(CompanionError, ValueError):
     """Bad export options (unknown topics, empty window); the message lists what is allowed."""
 
 

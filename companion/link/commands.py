@@ -23,6 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from aerial_interfaces.px4_modes import custom_mode_of, mode_name, resolve_mode_name
+from companion.errors import CompanionError
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
 from companion.link.telemetry import StatusTextAssembler
@@ -50,7 +51,7 @@ _RESULT_NAMES = {
 }
 
 
-class CommandError(RuntimeError):
+class CommandError(CompanionError, RuntimeError):
     """A command did not succeed. ``command_name``, ``command_id``, ``result`` (MAV_RESULT value,
     None on timeout) and ``result_name`` say which and why."""
 

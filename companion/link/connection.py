@@ -40,6 +40,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple, Protocol
 
+from companion.errors import CompanionError
 from companion.link._mav import mavlink, mavutil
 from companion.link.url import LinkUrl, parse_link_url
 
@@ -98,7 +99,7 @@ _NOT_VEHICLE_TYPES = {
 }
 
 
-class LinkError(RuntimeError):
+class LinkError(CompanionError, RuntimeError):
     """The link could not be opened or used; the message says why."""
 
 

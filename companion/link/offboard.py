@@ -30,6 +30,7 @@ from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
+from companion.errors import CompanionError
 from companion.link._mav import mavlink
 from companion.link.connection import MavlinkConnection
 
@@ -63,7 +64,7 @@ class PositionSetpoint:
         return TYPE_MASK_POSITION_YAW if self.velocity_ned is None else TYPE_MASK_POSITION_VELOCITY_YAW
 
 
-class SetpointRejected(ValueError):
+class SetpointRejected(CompanionError, ValueError):
     """Why a setpoint was refused (kept in :attr:`OffboardStream.last_refusal`)."""
 
 

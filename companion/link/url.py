@@ -16,6 +16,8 @@ from __future__ import annotations
 import re
 from dataclasses import dataclass
 
+from companion.errors import CompanionError
+
 __all__ = ["ALLOWED_FORMS", "LinkUrl", "LinkUrlError", "parse_link_url"]
 
 ALLOWED_FORMS = (
@@ -32,7 +34,7 @@ _HOSTNAME_RE = re.compile(r"^(?=.{1,253}$)[A-Za-z0-9](?:[A-Za-z0-9\-]{0,61}[A-Za
 _SERIAL_RE = re.compile(r"^(?P<device>/[^\s:]+|COM[0-9]+)$")
 
 
-class LinkUrlError(ValueError):
+class LinkUrlError(CompanionError, ValueError):
     """A MAVLink URL is malformed; the message names the URL and lists the allowed forms."""
 
     def __init__(self, url: str, reason: str) -> None:

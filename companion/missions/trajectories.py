@@ -35,6 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from aerial_interfaces.frames import quat_multiply, quat_to_matrix
+from companion.errors import CompanionError
 
 __all__ = [
     "TrajectoryError",
@@ -51,7 +52,7 @@ __all__ = [
 Vec = NDArray[np.float64]
 
 
-class TrajectoryError(ValueError):
+class TrajectoryError(CompanionError, ValueError):
     """A trajectory definition is invalid; the message names the field and what is allowed."""
 
 
