@@ -72,6 +72,7 @@ from companion.control.records import SAFETY_TOLERANCE, safety_margins
 from companion.control.runner import RunResult, StepRecorder
 from companion.control.supervisor import Failsafe, Health
 from companion.control.ticks import LOCKSTEP_STALL_S, LockstepTicks, TickClock
+from companion.errors import CompanionError
 from companion.estimation import EstimatorConfig, StateEstimate, StateEstimator
 from companion.events import EventCode, estimation_code, link_code
 from companion.flightlog import FlightLogWriter
@@ -112,7 +113,7 @@ def forward_vision(mocap: MocapClient, vision: VisionForwarder) -> bool:
     return vision.forward_mocap(sample.seq, sample.stamp, sample.position_ned, sample.quaternion_wxyz)
 
 
-class MissionAborted(RuntimeError):
+class MissionAborted(CompanionError, RuntimeError):
     """The mission could not go on (a refusal, a timeout); the message says why."""
 
 

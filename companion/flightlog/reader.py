@@ -26,6 +26,7 @@ from mcap.data_stream import ReadDataStream
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 from mcap.stream_reader import breakup_chunk
 
+from companion.errors import CompanionError
 from companion.flightlog.schemas import TOPICS
 from companion.flightlog.writer import LIBRARY
 
@@ -37,7 +38,7 @@ _OP_METADATA, _OP_DATA_END = 0x0C, 0x0F
 _KNOWN_OPS = set(range(1, 0x10))
 
 
-class LogReadError(ValueError):
+class LogReadError(CompanionError, ValueError):
     """The file is not a readable flight log at all; the message says why."""
 
 

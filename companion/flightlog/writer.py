@@ -33,6 +33,7 @@ import numpy as np
 import orjson
 from mcap.writer import CompressionType, Writer
 
+from companion.errors import CompanionError
 from companion.flightlog.schemas import FOXGLOVE_LOG_LEVELS, TOPICS
 
 __all__ = ["FlightLogWriter", "TaskRecord", "Transform", "LogWriteError", "LIBRARY", "FLUSH_PERIOD_S"]
@@ -43,7 +44,7 @@ LIBRARY = "companion.flightlog/1"
 FLUSH_PERIOD_S = 0.5
 
 
-class LogWriteError(ValueError):
+class LogWriteError(CompanionError, ValueError):
     """A value given to the writer cannot be logged (NaN, wrong shape); the message says which."""
 
 
