@@ -32,6 +32,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from aerial_interfaces.frames import matrix_to_quat
 from vehicle_sim.model import ROTOR_DIRECTIONS_FRD, ROTOR_SPIN
 from vehicle_sim.params import ParamStore
 
@@ -107,30 +110,13 @@ def _quat_from_two_vectors(u: tuple, v: tuple) -> tuple[float, float, float, flo
     return (w / n, cx / n, cy / n, cz / n)
 
 
-def _matrix_to_quat(r00, r01, r02, r10, r11, r12, r20, r21, r22) -> tuple:
-    tr = r00 + r11 + r22
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        q = (0.25 * s, (r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s)
-    elif r00 > r11 and r00 > r22:
-        s = math.sqrt(1.0 + r00 - r11 - r22) * 2.0
-        q = ((r21 - r12) / s, 0.25 * s, (r01 + r10) / s, (r02 + r20) / s)
-    elif r11 > r22:
-        s = math.sqrt(1.0 + r11 - r00 - r22) * 2.0
-        q = ((r02 - r20) / s, (r01 + r10) / s, 0.25 * s, (r12 + r21) / s)
-    else:
-        s = math.sqrt(1.0 + r22 - r00 - r11) * 2.0
-        q = ((r10 - r01) / s, (r02 + r20) / s, (r12 + r21) / s, 0.25 * s)
-    n = math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
 def thrust_to_attitude(thr_x: float, thr_y: float, thr_z: float, yaw_rad: float
                        ) -> tuple[tuple[float, float, float, float], float]:
     """Attitude setpoint (FRD in NED) and collective thrust [0..1] of a NED thrust vector.
 
     As PX4's ControlMath::thrustToAttitude/bodyzToAttitude: body z is opposite the thrust vector,
-    body x is the yaw direction projected into the plane normal to body z.
+    body x is the yaw direction projected into the plane normal to body z. The quaternion has
+    w >= 0 (q and -q are the same attitude; :class:`AttitudeControl` is indifferent to the sign).
     """
     bx, by, bz = -thr_x, -thr_y, -thr_z
     n = math.sqrt(bx * bx + by * by + bz * bz)
@@ -152,8 +138,9 @@ def thrust_to_attitude(thr_x: float, thr_y: float, thr_z: float, yaw_rad: float
     yx_ = by * xz - bz * xy
     yy_ = bz * xx - bx * xz
     yz_ = bx * xy - by * xx
-    q = _matrix_to_quat(xx, yx_, bx, xy, yy_, by, xz, yz_, bz)
-    return q, n
+    # columns: body x, y, z in NED; the one rotation -> quaternion of the tree (w >= 0)
+    q = matrix_to_quat(np.array([[xx, yx_, bx], [xy, yy_, by], [xz, yz_, bz]]))
+    return (float(q[0]), float(q[1]), float(q[2]), float(q[3])), n
 
 
 class PositionControl:

@@ -19,10 +19,9 @@ import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
 from aerial_interfaces.frames import quat_to_euler_zyx, quat_to_matrix
-from vehicle_sim.commander import AttitudeSetpoint, OffboardSetpoint
+from vehicle_sim.commander import MAIN_MODE_OFFBOARD, AttitudeSetpoint, OffboardSetpoint
 
 M = mavlink
-_MAIN_MODE_OFFBOARD = 6
 
 #: Earth radius PX4's map projection uses [m].
 EARTH_RADIUS_M = 6371000.0
@@ -488,7 +487,7 @@ class TelemetryBuilder:
 
     def position_target_local_ned(self) -> mavlink.MAVLink_message | None:
         sp = self.setpoints.position
-        if sp is None or self.vehicle.commander.main_mode != _MAIN_MODE_OFFBOARD:
+        if sp is None or self.vehicle.commander.main_mode != MAIN_MODE_OFFBOARD:
             return None  # the echo of the offboard setpoint being flown
 
         def axis(v: tuple | None, i: int) -> float:
@@ -510,7 +509,7 @@ class TelemetryBuilder:
 
     def attitude_target(self) -> mavlink.MAVLink_message | None:
         sp = self.setpoints.attitude
-        if sp is None or self.vehicle.commander.main_mode != _MAIN_MODE_OFFBOARD:
+        if sp is None or self.vehicle.commander.main_mode != MAIN_MODE_OFFBOARD:
             return None
         q = list(sp.quaternion_wxyz) if sp.quaternion_wxyz is not None else [1.0, 0.0, 0.0, 0.0]
         rates = [0.0 if (sp.body_rates_frd is None or r is None) else float(r)

@@ -23,9 +23,10 @@ from typing import Any
 import numpy as np
 
 from aerial_interfaces.frames import quat_multiply
+from vehicle_sim.errors import VehicleSimError
 
 
-class MocapConfigError(ValueError):
+class MocapConfigError(VehicleSimError, ValueError):
     """A motion-capture option is out of range; the message names it."""
 
 

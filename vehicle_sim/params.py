@@ -13,10 +13,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from vehicle_sim.errors import VehicleSimError
+
 __all__ = ["ParamError", "ParamSpec", "ParamStore", "PARAM_SPECS"]
 
 
-class ParamError(ValueError):
+class ParamError(VehicleSimError, ValueError):
     """An unknown parameter name, or a value outside the parameter's range or type."""
 
 
