@@ -26,7 +26,13 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-from aerial_interfaces.bus import ARM_SIDES, PayloadError, decode_json_object, encode_json
+from aerial_interfaces.bus import (
+    ARM_SIDES,
+    DropReason,
+    PayloadError,
+    decode_json_object,
+    encode_json,
+)
 from aerial_interfaces.description import UrdfError, dual_arm_urdf_path, urdf_joints
 
 __all__ = [
@@ -157,37 +163,56 @@ def joint_limits(side: str, urdf_path: str | Path | None = None) -> tuple[JointL
 
 
 class CommandRejected(PayloadError):
-    """A command payload was dropped; ``reason`` is one of :data:`REJECT_REASONS`."""
+    """A command payload was dropped; ``reason`` is one of :data:`REJECT_REASONS` (the servos'
+    ``status.counters``), ``drop_reason`` the :class:`aerial_interfaces.bus.DropReason` of the
+    intake's drop counters (``stale_seq`` is not a payload fault: its ``drop_reason`` is
+    ``bad_value``)."""
 
-    def __init__(self, reason: str, message: str) -> None:
-        super().__init__(message)
+    def __init__(self, reason: str, message: str,
+                 drop_reason: DropReason | str = DropReason.BAD_VALUE) -> None:
+        super().__init__(message, drop_reason)
         self.reason = reason
 
 
 def _finite_list(obj: dict[str, Any], name: str, key: str, length: int) -> tuple[float, ...]:
-    value = obj.get(name)
+    if name not in obj:
+        raise CommandRejected("malformed", f"{key}: field {name!r} is missing (a list of {length} numbers)",
+                              DropReason.MISSING_FIELD)
+    value = obj[name]
     if not isinstance(value, list):
-        raise CommandRejected("malformed", f"{key}: field {name!r} must be a list of {length} numbers, got {value!r}")
+        raise CommandRejected("malformed", f"{key}: field {name!r} must be a list of {length} numbers, got {value!r}",
+                              DropReason.WRONG_TYPE)
     for i, v in enumerate(value):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise CommandRejected("malformed", f"{key}: field {name!r}[{i}] must be a number, got {v!r}")
+            raise CommandRejected("malformed", f"{key}: field {name!r}[{i}] must be a number, got {v!r}",
+                                  DropReason.WRONG_TYPE)
     values = tuple(float(v) for v in value)
     bad = [i for i, v in enumerate(values) if not math.isfinite(v)]
     if bad:
-        raise CommandRejected("non_finite", f"{key}: field {name!r}[{bad[0]}] must be finite, got {values[bad[0]]!r}")
+        raise CommandRejected("non_finite", f"{key}: field {name!r}[{bad[0]}] must be finite, got {values[bad[0]]!r}",
+                              DropReason.NON_FINITE)
     if len(values) != length:
         raise CommandRejected(
             "wrong_joint_count",
             f"{key}: field {name!r} has {len(values)} values, expected {length} ({', '.join(JOINT_NAMES)})",
+            DropReason.BAD_VALUE,
         )
     return values
+
+
+def _refuse(rejected: bool, servo_reason: str, msg: str, drop_reason: DropReason) -> PayloadError:
+    """The error to raise: a :class:`CommandRejected` (a command) or a :class:`PayloadError`."""
+    return CommandRejected(servo_reason, msg, drop_reason) if rejected else PayloadError(msg, drop_reason)
 
 
 def _seq(obj: dict[str, Any], key: str, rejected: bool) -> int:
     seq = obj.get("seq")
     if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
         msg = f"{key}: field 'seq' must be a non-negative integer, got {seq!r}"
-        raise CommandRejected("malformed", msg) if rejected else PayloadError(msg)
+        drop = (DropReason.MISSING_FIELD if "seq" not in obj
+                else DropReason.BAD_VALUE if isinstance(seq, int) and not isinstance(seq, bool)
+                else DropReason.WRONG_TYPE)
+        raise _refuse(rejected, "malformed", msg, drop)
     return seq
 
 
@@ -195,11 +220,12 @@ def _stamp(obj: dict[str, Any], key: str, rejected: bool) -> float:
     value = obj.get("stamp")
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         msg = f"{key}: field 'stamp' must be a number of seconds, got {value!r}"
-        raise CommandRejected("malformed", msg) if rejected else PayloadError(msg)
+        drop = DropReason.MISSING_FIELD if "stamp" not in obj else DropReason.WRONG_TYPE
+        raise _refuse(rejected, "malformed", msg, drop)
     value = float(value)
     if not math.isfinite(value):
         msg = f"{key}: field 'stamp' must be finite, got {value!r}"
-        raise CommandRejected("non_finite", msg) if rejected else PayloadError(msg)
+        raise _refuse(rejected, "non_finite", msg, DropReason.NON_FINITE)
     return value
 
 
@@ -246,14 +272,16 @@ class ArmCommand:
 def decode_command(payload: bytes | bytearray | memoryview, key: str = "command") -> ArmCommand:
     """Decode and validate a command, or raise :class:`CommandRejected` with its reason.
 
-    NaN and Infinity (which Python's JSON parser accepts as literals) are ``non_finite``; a list
+    NaN and Infinity literals (anywhere in the payload) are ``non_finite``; a list
     of the wrong length is ``wrong_joint_count``; anything else that is not a valid command is
     ``malformed``. Sequence staleness is the receiver's business (it knows the last ``seq``).
     """
     try:
         obj = decode_json_object(payload, key)
     except PayloadError as exc:
-        raise CommandRejected("malformed", str(exc)) from exc
+        # a NaN or Infinity literal is the servos' non_finite; every other payload fault malformed
+        servo_reason = "non_finite" if exc.drop_reason is DropReason.NON_FINITE else "malformed"
+        raise CommandRejected(servo_reason, str(exc), exc.drop_reason) from exc
     seq = _seq(obj, key, rejected=True)
     stamp = _stamp(obj, key, rejected=True)
     position = _finite_list(obj, "position", key, N_JOINTS)
@@ -349,42 +377,64 @@ def _vector(obj: dict[str, Any], name: str, key: str) -> tuple[float, ...]:
     try:
         return _finite_list(obj, name, key, N_JOINTS)
     except CommandRejected as exc:
-        raise PayloadError(str(exc)) from None
+        raise PayloadError(str(exc), exc.drop_reason) from None
 
 
 def _bool_list(obj: dict[str, Any], name: str, key: str) -> tuple[bool, ...]:
     value = obj.get(name)
     if not isinstance(value, list) or len(value) != N_JOINTS or not all(isinstance(v, bool) for v in value):
-        raise PayloadError(f"{key}: field 'status.{name}' must be a list of {N_JOINTS} booleans, got {value!r}")
+        raise PayloadError(f"{key}: field 'status.{name}' must be a list of {N_JOINTS} booleans, got {value!r}",
+                           _kind(obj, name, list, value))
     return tuple(value)
+
+
+def _kind(obj: Mapping[str, Any], name: str, types: type | tuple[type, ...], value: Any) -> DropReason:
+    """The drop reason of field ``name`` whose ``value`` was refused: missing, of a type other than
+    ``types`` (bool is no number), or a value of the right type that the field does not allow."""
+    if name not in obj:
+        return DropReason.MISSING_FIELD
+    if isinstance(value, bool) and bool not in (types if isinstance(types, tuple) else (types,)):
+        return DropReason.WRONG_TYPE
+    return DropReason.BAD_VALUE if isinstance(value, types) else DropReason.WRONG_TYPE
 
 
 def _decode_status(obj: Any, key: str) -> ArmStatus:
     if not isinstance(obj, dict):
-        raise PayloadError(f"{key}: field 'status' must be an object, got {obj!r}")
+        raise PayloadError(f"{key}: field 'status' must be an object, got {obj!r}",
+                           DropReason.MISSING_FIELD if obj is None else DropReason.WRONG_TYPE)
     mode = obj.get("mode")
     if mode not in ("track", "hold"):
-        raise PayloadError(f"{key}: field 'status.mode' must be 'track' or 'hold', got {mode!r}")
+        raise PayloadError(f"{key}: field 'status.mode' must be 'track' or 'hold', got {mode!r}",
+                           _kind(obj, "mode", str, mode))
     watchdog = obj.get("watchdog")
     if not isinstance(watchdog, bool):
-        raise PayloadError(f"{key}: field 'status.watchdog' must be a boolean, got {watchdog!r}")
+        raise PayloadError(f"{key}: field 'status.watchdog' must be a boolean, got {watchdog!r}",
+                           _kind(obj, "watchdog", bool, watchdog))
     counters = obj.get("counters")
     if not isinstance(counters, dict) or not all(
         isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in counters.values()
     ):
-        raise PayloadError(f"{key}: field 'status.counters' must map names to non-negative integers, got {counters!r}")
+        raise PayloadError(f"{key}: field 'status.counters' must map names to non-negative integers, got {counters!r}",
+                           DropReason.MISSING_FIELD if "counters" not in obj
+                           else DropReason.WRONG_TYPE if not isinstance(counters, dict)
+                           or not all(isinstance(v, int) and not isinstance(v, bool) for v in counters.values())
+                           else DropReason.BAD_VALUE)
     clock = obj.get("clock", "wall")
     if clock not in ("sim", "wall"):
-        raise PayloadError(f"{key}: field 'status.clock' must be 'sim' or 'wall', got {clock!r}")
+        raise PayloadError(f"{key}: field 'status.clock' must be 'sim' or 'wall', got {clock!r}",
+                           _kind(obj, "clock", str, clock))
     last_seq = obj.get("last_command_seq")
     if last_seq is not None and (isinstance(last_seq, bool) or not isinstance(last_seq, int)):
-        raise PayloadError(f"{key}: field 'status.last_command_seq' must be an integer or null, got {last_seq!r}")
+        raise PayloadError(f"{key}: field 'status.last_command_seq' must be an integer or null, got {last_seq!r}",
+                           DropReason.WRONG_TYPE)
     age = obj.get("command_age_s")
     if age is not None and (isinstance(age, bool) or not isinstance(age, (int, float)) or not math.isfinite(age)):
-        raise PayloadError(f"{key}: field 'status.command_age_s' must be a number or null, got {age!r}")
+        raise PayloadError(f"{key}: field 'status.command_age_s' must be a number or null, got {age!r}",
+                           DropReason.NON_FINITE if isinstance(age, float) else DropReason.WRONG_TYPE)
     last_error = obj.get("last_error")
     if last_error is not None and not isinstance(last_error, str):
-        raise PayloadError(f"{key}: field 'status.last_error' must be a string or null, got {last_error!r}")
+        raise PayloadError(f"{key}: field 'status.last_error' must be a string or null, got {last_error!r}",
+                           DropReason.WRONG_TYPE)
     return ArmStatus(
         mode=mode,
         watchdog=watchdog,
@@ -405,7 +455,7 @@ def decode_state(payload: bytes | bytearray | memoryview, key: str = "state") ->
     stamp = _stamp(obj, key, rejected=False)
     side = obj.get("side", "")
     if not isinstance(side, str):
-        raise PayloadError(f"{key}: field 'side' must be a string, got {side!r}")
+        raise PayloadError(f"{key}: field 'side' must be a string, got {side!r}", DropReason.WRONG_TYPE)
     position = _vector(obj, "position", key)
     velocity = _vector(obj, "velocity", key)
     load = _vector(obj, "load", key)
@@ -478,8 +528,13 @@ def decode_info(payload: bytes | bytearray | memoryview, key: str = "info") -> A
             clock=str(obj.get("clock", "wall")),
             faults=dict(obj.get("faults", {})),
         )
-    except (KeyError, TypeError, ValueError) as exc:
-        raise PayloadError(f"{key}: info payload is missing or has a bad field ({exc!r})") from exc
+    except KeyError as exc:
+        raise PayloadError(f"{key}: info payload is missing a field ({exc!r})", DropReason.MISSING_FIELD) from exc
+    except TypeError as exc:
+        raise PayloadError(f"{key}: info payload has a field of the wrong type ({exc!r})",
+                           DropReason.WRONG_TYPE) from exc
+    except ValueError as exc:
+        raise PayloadError(f"{key}: info payload has a bad field ({exc!r})", DropReason.BAD_VALUE) from exc
 
 
 def as_joint_vector(values: Sequence[float], name: str) -> tuple[float, ...]:

@@ -16,14 +16,18 @@ Key expressions (all payloads are JSON objects; see docs/interfaces.md):
 * ``{ns}/arms/{left,right}/command`` and ``.../state``: the arm bus, defined in :mod:`aerial_interfaces.arm_protocol`;
 * ``{ns}/arms/info``: queryable with joint names, limits and servo parameters;
 * ``{ns}/mocap/pose``: motion-capture samples published by the simulator's VICON emulator;
-* ``{ns}/clock``: simulation time published by the simulator (absent on a real vehicle).
+* ``{ns}/clock``: simulation time published by the simulator (absent on a real vehicle);
+* ``{ns}/stats/{process}/intake_drops``: queryable of the payloads a process dropped, per intake
+  and :class:`DropReason` (hostile or malformed input is dropped and counted, never fatal).
 """
 
 from __future__ import annotations
 
+import enum
 import json
 import math
 import re
+import threading
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -105,6 +109,10 @@ class Keys:
         """Where a peer says how far it has processed the sim clock (lockstep, see :class:`Clock`)."""
         return f"{self.namespace}/clock/ack/{peer}"
 
+    def intake_drops(self, process: str) -> str:
+        """Queryable of a process's intake drop counters (:func:`declare_intake_drops_queryable`)."""
+        return f"{self.namespace}/stats/{process}/intake_drops"
+
 
 def build_config(
     *,
@@ -166,8 +174,144 @@ def open_session(
 # --------------------------------------------------------------------------------------------
 
 
+class DropReason(enum.StrEnum):
+    """Why a subscriber dropped a payload: one counter per intake per reason (:class:`IntakeDrops`).
+
+    The payload-level reasons are judged by :func:`decode_json_object` before any field is read:
+    ``too_large`` (over the byte cap, checked before anything else), ``empty``, ``not_utf8``,
+    ``too_deep`` (arrays/objects nested beyond the parser's recursion limit, e.g. 5,000 deep),
+    ``huge_number`` (an integer of more than 308 digits, or a number literal that overflows a
+    double: 1e400, 400 digits with a fraction), ``non_finite`` (a ``NaN``, ``Infinity`` or
+    ``-Infinity`` literal anywhere: JSON has none and no process sends one), ``not_json``
+    (anything else the parser refuses: truncated, garbage) and ``not_object`` (valid JSON, not an
+    object). The field-level reasons are judged by the payload's decoder: ``missing_field`` (a
+    required field is absent), ``wrong_type`` (a field of the wrong JSON type: a string for a
+    number, an object for a list) and ``bad_value`` (the right type, a value the field does not
+    allow: a negative ``seq``, a list of the wrong length, an unknown mode).
+    """
+
+    TOO_LARGE = "too_large"
+    EMPTY = "empty"
+    NOT_UTF8 = "not_utf8"
+    TOO_DEEP = "too_deep"
+    HUGE_NUMBER = "huge_number"
+    NON_FINITE = "non_finite"
+    NOT_JSON = "not_json"
+    NOT_OBJECT = "not_object"
+    MISSING_FIELD = "missing_field"
+    WRONG_TYPE = "wrong_type"
+    BAD_VALUE = "bad_value"
+
+
+#: Every drop reason, in :class:`DropReason` order (the keys of :meth:`IntakeDrops.snapshot`).
+DROP_REASONS: tuple[str, ...] = tuple(r.value for r in DropReason)
+
+
 class PayloadError(InterfaceError, ValueError):
-    """A payload on the bus is malformed; the message names the key and the field."""
+    """A payload on the bus is malformed; the message names the key and the field,
+    ``drop_reason`` (a :class:`DropReason`) the counter it is dropped under."""
+
+    def __init__(self, message: str, drop_reason: DropReason | str = DropReason.BAD_VALUE) -> None:
+        super().__init__(message)
+        self.drop_reason = DropReason(drop_reason)
+
+
+class IntakeDrops:
+    """Payloads dropped per intake per reason, for one process (thread-safe).
+
+    An *intake* is one subscription (or query) of a process, named without the namespace
+    (``"arm_command"``, ``"clock"``, ``"mocap_pose"``...). :data:`PROCESS_INTAKE_DROPS` is the
+    process's own: every intake counts there unless it is given another. Each process reports
+    its counts: ``arms-emulator`` on its exit ``stats`` line, ``vehicle-sim`` on its SIGUSR1 and
+    exit ``stats`` lines, and all three on the queryable ``{ns}/stats/{process}/intake_drops``
+    (:func:`declare_intake_drops_queryable`).
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._counts: dict[str, dict[str, int]] = {}
+
+    def count(self, intake: str, reason: DropReason | str) -> None:
+        name = DropReason(reason).value
+        with self._lock:
+            per = self._counts.setdefault(intake, {})
+            per[name] = per.get(name, 0) + 1
+
+    def drop(self, intake: str, exc: Exception) -> None:
+        """Count ``exc`` (a :class:`PayloadError`; anything else is ``bad_value``) for ``intake``."""
+        self.count(intake, getattr(exc, "drop_reason", DropReason.BAD_VALUE))
+
+    def snapshot(self) -> dict[str, dict[str, int]]:
+        """``{intake: {reason: count}}``: the intakes that dropped something, with their non-zero
+        reasons in :data:`DROP_REASONS` order."""
+        with self._lock:
+            return {intake: {r: per[r] for r in DROP_REASONS if per.get(r)}
+                    for intake, per in sorted(self._counts.items())}
+
+    def total(self) -> int:
+        with self._lock:
+            return sum(sum(per.values()) for per in self._counts.values())
+
+
+#: The intake drop counters of this process (see :class:`IntakeDrops`).
+PROCESS_INTAKE_DROPS = IntakeDrops()
+
+
+def encode_intake_drops(process: str, drops: IntakeDrops) -> bytes:
+    """The answer of ``{ns}/stats/{process}/intake_drops``:
+    ``{"process": NAME, "reasons": [every reason], "dropped": {intake: {reason: n}}}``."""
+    return encode_json({"process": process, "reasons": list(DROP_REASONS), "dropped": drops.snapshot()})
+
+
+def declare_intake_drops_queryable(session: zenoh.Session, keys: Keys, process: str,
+                                   drops: IntakeDrops) -> Any:
+    """Answer ``{ns}/stats/{process}/intake_drops`` with ``drops``; returns the queryable (its
+    owner undeclares it). A reply that fails (the querier went away) is ignored."""
+
+    def on_query(query: zenoh.Query) -> None:
+        try:
+            query.reply(query.key_expr, encode_intake_drops(process, drops))
+        except Exception:  # noqa: BLE001 - never raise on Zenoh's thread
+            pass
+
+    return session.declare_queryable(keys.intake_drops(process), on_query)
+
+
+def _decode_refused_json(data: bytes, key: str) -> Any:
+    """What orjson refused, parsed by Python's json (which also reads integers over 64 bits, up
+    to 308 digits) or refused with its :class:`DropReason` (see :func:`decode_json_object`)."""
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise PayloadError(f"{key}: payload is not valid UTF-8 ({exc})", DropReason.NOT_UTF8) from exc
+
+    def parse_int(digits: str) -> int:
+        n = len(digits) - digits.startswith("-")
+        if n > 308:  # float() of it could overflow; int() refuses over 4300 digits
+            raise PayloadError(f"{key}: payload has an integer too large for a number ({n} digits)",
+                               DropReason.HUGE_NUMBER)
+        return int(digits)
+
+    def parse_float(literal: str) -> float:
+        value = float(literal)
+        if not math.isfinite(value):  # 1e400, or 400 digits and a fraction: overflows a double
+            raise PayloadError(f"{key}: payload has a number too large for a double "
+                               f"({len(literal)} characters)", DropReason.HUGE_NUMBER)
+        return value
+
+    def parse_constant(name: str) -> float:
+        raise PayloadError(f"{key}: payload has a non-finite number literal ({name}): JSON has none",
+                           DropReason.NON_FINITE)
+
+    try:
+        return json.loads(text, parse_int=parse_int, parse_float=parse_float,
+                          parse_constant=parse_constant)
+    except RecursionError:
+        raise PayloadError(
+            f"{key}: payload is nested too deeply (arrays/objects beyond the parser's "
+            "recursion limit)", DropReason.TOO_DEEP) from None
+    except json.JSONDecodeError as exc:
+        raise PayloadError(f"{key}: payload is not JSON ({exc})", DropReason.NOT_JSON) from exc
 
 
 def decode_json_object(
@@ -175,71 +319,63 @@ def decode_json_object(
 ) -> dict[str, Any]:
     """Decode a JSON object payload, or raise :class:`PayloadError` (never anything else).
 
-    Hostile payloads are refused with a message naming the problem: over ``max_bytes`` (1 MiB,
-    checked before parsing), empty, not UTF-8, not JSON, nested too deeply for the parser (a
-    RecursionError caught), an integer too large for a float (more than 308 digits: the field
-    readers turn numbers into floats), or not an object. NaN and Infinity literals inside an
-    object are read (Python's json does) and judged field by field by the readers.
+    Hostile payloads are refused with a message naming the problem and its :class:`DropReason`:
+    over ``max_bytes`` (1 MiB, checked before parsing), empty, not UTF-8, nested too deeply for
+    the parser (a RecursionError caught), a number too large for a double (an integer of more
+    than 308 digits, a literal such as 1e400: the field readers turn numbers into floats), a
+    NaN or Infinity literal anywhere, not JSON, or not an object.
     """
     size = payload.nbytes if isinstance(payload, memoryview) else len(payload)
     if size > max_bytes:
         raise PayloadError(
             f"{key}: payload is too large ({size} bytes, over the cap of {max_bytes} bytes"
-            f"{' = 1 MiB' if max_bytes == 1 << 20 else ''})")
+            f"{' = 1 MiB' if max_bytes == 1 << 20 else ''})", DropReason.TOO_LARGE)
     if size == 0:
-        raise PayloadError(f"{key}: payload is empty (not JSON)")
+        raise PayloadError(f"{key}: payload is empty (not JSON)", DropReason.EMPTY)
     data = bytes(payload)
     try:
         obj = orjson.loads(data)  # strict RFC 8259, several times faster than json
     except orjson.JSONDecodeError:
-        # what orjson refuses but json reads (NaN and Infinity literals, integers over 64 bits)
-        # goes on to be judged field by field
-        try:
-            text = data.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise PayloadError(f"{key}: payload is not valid UTF-8 ({exc})") from exc
-
-        def parse_int(digits: str) -> int:
-            n = len(digits) - digits.startswith("-")
-            if n > 308:  # float() of it could overflow; int() refuses over 4300 digits
-                raise PayloadError(
-                    f"{key}: payload has an integer too large for a number ({n} digits)")
-            return int(digits)
-
-        try:
-            obj = json.loads(text, parse_int=parse_int)
-        except RecursionError:
-            raise PayloadError(
-                f"{key}: payload is nested too deeply (arrays/objects beyond the parser's "
-                "recursion limit)") from None
-        except json.JSONDecodeError as exc:
-            raise PayloadError(f"{key}: payload is not JSON ({exc})") from exc
+        obj = _decode_refused_json(data, key)
     if not isinstance(obj, dict):
-        raise PayloadError(f"{key}: payload must be a JSON object, got {type(obj).__name__}")
+        raise PayloadError(f"{key}: payload must be a JSON object, got {type(obj).__name__}",
+                           DropReason.NOT_OBJECT)
     return obj
 
 
 def finite_float(obj: dict[str, Any], field: str, key: str) -> float:
     """Read a finite number field (bool is not a number here)."""
-    value = obj.get(field)
+    if field not in obj:
+        raise PayloadError(f"{key}: field {field!r} is missing", DropReason.MISSING_FIELD)
+    value = obj[field]
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PayloadError(f"{key}: field {field!r} must be a number, got {value!r}")
+        raise PayloadError(f"{key}: field {field!r} must be a number, got {value!r}", DropReason.WRONG_TYPE)
     value = float(value)
     if not math.isfinite(value):
-        raise PayloadError(f"{key}: field {field!r} must be finite, got {value!r}")
+        raise PayloadError(f"{key}: field {field!r} must be finite, got {value!r}", DropReason.NON_FINITE)
     return value
 
 
 def finite_vector(obj: dict[str, Any], field: str, key: str, length: int) -> list[float]:
     """Read a list of ``length`` finite numbers."""
-    value = obj.get(field)
-    if not isinstance(value, list) or len(value) != length:
-        raise PayloadError(f"{key}: field {field!r} must be a list of {length} numbers, got {value!r}")
+    if field not in obj:
+        raise PayloadError(f"{key}: field {field!r} is missing", DropReason.MISSING_FIELD)
+    value = obj[field]
+    if not isinstance(value, list):
+        raise PayloadError(f"{key}: field {field!r} must be a list of {length} numbers, got {value!r}",
+                           DropReason.WRONG_TYPE)
     out = []
     for i, v in enumerate(value):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-            raise PayloadError(f"{key}: field {field!r}[{i}] must be a finite number, got {v!r}")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise PayloadError(f"{key}: field {field!r}[{i}] must be a finite number, got {v!r}",
+                               DropReason.WRONG_TYPE)
+        if not math.isfinite(float(v)):
+            raise PayloadError(f"{key}: field {field!r}[{i}] must be a finite number, got {v!r}",
+                               DropReason.NON_FINITE)
         out.append(float(v))
+    if len(out) != length:
+        raise PayloadError(f"{key}: field {field!r} must be a list of {length} numbers, got {value!r}",
+                           DropReason.BAD_VALUE)
     return out
 
 
@@ -317,7 +453,7 @@ class Clock:
         t = finite_float(obj, "sim_time_s", key)
         speed = finite_float(obj, "speed", key) if "speed" in obj else 1.0
         if speed <= 0:
-            raise PayloadError(f"{key}: field 'speed' must be positive, got {speed}")
+            raise PayloadError(f"{key}: field 'speed' must be positive, got {speed}", DropReason.BAD_VALUE)
         if self._sim_time_s is not None and t < self._sim_time_s:
             if t >= self._sim_time_s - self.restart_jump_s:
                 return  # stale or reordered sample

@@ -42,7 +42,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from aerial_interfaces.bus import PayloadError, decode_json_object
+from aerial_interfaces.bus import DropReason, PayloadError, decode_json_object
 
 __all__ = [
     "ARMS_EMULATOR_PEER",
@@ -85,18 +85,34 @@ def seq8_reached(received: int | None, wanted: int) -> bool:
     return (received - wanted) % 256 < 128
 
 
+def _int_kind(value: Any) -> DropReason:
+    """The drop reason of a refused integer field: an integer out of range, or another type."""
+    return DropReason.BAD_VALUE if isinstance(value, int) and not isinstance(value, bool) else DropReason.WRONG_TYPE
+
+
+def _sim_time_s(obj: Mapping[str, Any], key: str) -> float:
+    """The required finite ``sim_time_s`` [s] of a clock sample or an ack."""
+    t = obj.get("sim_time_s")
+    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(float(t)):
+        reason = (DropReason.MISSING_FIELD if "sim_time_s" not in obj
+                  else DropReason.NON_FINITE if isinstance(t, float) else DropReason.WRONG_TYPE)
+        raise PayloadError(f"{key}: field 'sim_time_s' must be a finite number, got {t!r}", reason)
+    return float(t)
+
+
 def _seq_map(obj: Mapping[str, Any], name: str, key: str) -> dict[str, int]:
     value = obj.get(name)
     if value is None:
         return {}
     if not isinstance(value, dict):
-        raise PayloadError(f"{key}: field {name!r} must be an object, got {value!r}")
+        raise PayloadError(f"{key}: field {name!r} must be an object, got {value!r}", DropReason.WRONG_TYPE)
     out = {}
     for k, v in value.items():
         if v is None:
             continue
         if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-            raise PayloadError(f"{key}: field {name}.{k} must be an integer >= 0, got {v!r}")
+            raise PayloadError(f"{key}: field {name}.{k} must be an integer >= 0, got {v!r}",
+                               _int_kind(v))
         out[str(k)] = v
     return out
 
@@ -139,22 +155,21 @@ def decode_turn_ack(payload: bytes | bytearray | memoryview, key: str = "clock/a
 
 
 def turn_ack_from_json(obj: Mapping[str, Any], key: str) -> TurnAck:
-    t = obj.get("sim_time_s")
-    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(float(t)):
-        raise PayloadError(f"{key}: field 'sim_time_s' must be a finite number, got {t!r}")
+    t = _sim_time_s(obj, key)
     mav = obj.get("mavlink")
     mavlink: tuple[int, int, int] | None = None
     if mav is not None:
         if not isinstance(mav, dict):
-            raise PayloadError(f"{key}: field 'mavlink' must be an object, got {mav!r}")
+            raise PayloadError(f"{key}: field 'mavlink' must be an object, got {mav!r}", DropReason.WRONG_TYPE)
         vals = []
         for name, hi in (("system_id", 255), ("component_id", 255), ("seq", 255)):
             v = mav.get(name)
             if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= hi:
-                raise PayloadError(f"{key}: field mavlink.{name} must be an integer 0..{hi}, got {v!r}")
+                raise PayloadError(f"{key}: field mavlink.{name} must be an integer 0..{hi}, got {v!r}",
+                                   DropReason.MISSING_FIELD if name not in mav else _int_kind(v))
             vals.append(v)
         mavlink = (vals[0], vals[1], vals[2])
-    return TurnAck(float(t), mavlink, _seq_map(obj, "arm_command_seq", key),
+    return TurnAck(t, mavlink, _seq_map(obj, "arm_command_seq", key),
                    _seq_map(obj, "arm_state_seq", key))
 
 
@@ -196,24 +211,23 @@ def decode_clock_tick(obj: Mapping[str, Any], key: str = "clock") -> ClockTick |
     """The lockstep fields of a decoded clock sample; None when it is not a lockstep sample."""
     if obj.get("lockstep") is not True:
         return None
-    t = obj.get("sim_time_s")
-    if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(float(t)):
-        raise PayloadError(f"{key}: field 'sim_time_s' must be a finite number, got {t!r}")
+    t = _sim_time_s(obj, key)
     seq = obj.get("seq", 0)
     speed = obj.get("speed", 1.0)
     mocap = obj.get("mocap_seq")
     if mocap is not None and (isinstance(mocap, bool) or not isinstance(mocap, int)):
-        raise PayloadError(f"{key}: field 'mocap_seq' must be an integer or null, got {mocap!r}")
+        raise PayloadError(f"{key}: field 'mocap_seq' must be an integer or null, got {mocap!r}",
+                           DropReason.WRONG_TYPE)
     acks_obj = obj.get("acks") or {}
     if not isinstance(acks_obj, dict):
-        raise PayloadError(f"{key}: field 'acks' must be an object, got {acks_obj!r}")
+        raise PayloadError(f"{key}: field 'acks' must be an object, got {acks_obj!r}", DropReason.WRONG_TYPE)
     acks = {}
     for peer, a in acks_obj.items():
         if not isinstance(a, dict):
-            raise PayloadError(f"{key}: field acks.{peer} must be an object, got {a!r}")
+            raise PayloadError(f"{key}: field acks.{peer} must be an object, got {a!r}", DropReason.WRONG_TYPE)
         acks[str(peer)] = turn_ack_from_json(a, f"{key}: acks.{peer}")
     return ClockTick(
-        sim_time_s=float(t), seq=int(seq) if isinstance(seq, int) else 0,
+        sim_time_s=t, seq=int(seq) if isinstance(seq, int) else 0,
         speed=float(speed) if isinstance(speed, (int, float)) and not isinstance(speed, bool) else 1.0,
         held=obj.get("held") is True,
         mavlink_seq=_seq_map(obj, "mavlink_seq", key),

@@ -1,6 +1,8 @@
 """Hostile payloads for aerial_interfaces.bus.decode_json_object, the decoder every bus subscriber uses: each
-is a PayloadError naming the problem, never another exception (a RecursionError or an
-OverflowError would kill the subscriber thread, as a 5,000-deep array killed the arm emulator)."""
+is a PayloadError naming the problem and its DropReason, never another exception (a RecursionError
+or an OverflowError would kill the subscriber thread, as a 5,000-deep array killed the arm
+emulator). The decoders of each intake classify field faults (missing_field, wrong_type, bad_value)
+and IntakeDrops counts them per intake per reason."""
 
 from __future__ import annotations
 
@@ -11,18 +13,35 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from aerial_interfaces.arm_protocol import CommandRejected, decode_command, decode_state
-from aerial_interfaces.bus import PayloadError, decode_json_object
+from aerial_interfaces.arm_protocol import (
+    CommandRejected,
+    decode_command,
+    decode_info,
+    decode_state,
+)
+from aerial_interfaces.bus import (
+    DROP_REASONS,
+    Clock,
+    DropReason,
+    IntakeDrops,
+    PayloadError,
+    decode_json_object,
+    encode_intake_drops,
+)
+from aerial_interfaces.lockstep import decode_clock_tick, decode_turn_ack
 
 MIB = 1 << 20
 DEEP = 5000
 
 
-def _refused(payload: bytes) -> str:
+def _refused(payload: bytes, reason: str | None = None) -> str:
     with pytest.raises(PayloadError) as info:
         decode_json_object(payload, "uav1/arms/left/command")
     msg = str(info.value)
     assert msg.startswith("uav1/arms/left/command: ")
+    assert isinstance(info.value.drop_reason, DropReason)
+    if reason is not None:
+        assert info.value.drop_reason == reason, msg
     return msg
 
 
@@ -34,7 +53,7 @@ def _refused(payload: bytes) -> str:
     b"[" * DEEP,  # unterminated as well
 ], ids=["list", "dict", "list-in-dict", "dict-with-nan", "unterminated"])
 def test_deep_nesting_is_refused(payload: bytes) -> None:
-    assert "nested too deeply" in _refused(payload)
+    assert "nested too deeply" in _refused(payload, "too_deep")
 
 
 def test_deep_nesting_through_the_arm_decoders() -> None:
@@ -42,6 +61,7 @@ def test_deep_nesting_through_the_arm_decoders() -> None:
     with pytest.raises(CommandRejected) as info:
         decode_command(payload, "cmd")
     assert info.value.reason == "malformed" and "nested too deeply" in str(info.value)
+    assert info.value.drop_reason == "too_deep"
     with pytest.raises(PayloadError, match="nested too deeply"):
         decode_state(payload, "state")
 
@@ -57,7 +77,7 @@ def test_moderate_nesting_is_still_json() -> None:
     b"[" * (2 * MIB),
 ])
 def test_over_1_mib_is_refused_before_parsing(payload: bytes) -> None:
-    msg = _refused(payload)
+    msg = _refused(payload, "too_large")
     assert "too large" in msg and f"{len(payload)} bytes" in msg
     assert f"cap of {MIB} bytes = 1 MiB" in msg
     assert "too large" in _refused(memoryview(payload))  # as subscribers pass it
@@ -72,42 +92,42 @@ def test_exactly_1_mib_is_parsed() -> None:
 
 @pytest.mark.parametrize("payload", [b"\xff\xfe\x00", b'{"a": "\xc3\x28"}', b'{"a": 1}\x80'])
 def test_invalid_utf8_is_refused(payload: bytes) -> None:
-    assert "not valid UTF-8" in _refused(payload)
+    assert "not valid UTF-8" in _refused(payload, "not_utf8")
 
 
 def test_empty_payload_is_refused() -> None:
-    assert _refused(b"") == "uav1/arms/left/command: payload is empty (not JSON)"
+    assert _refused(b"", "empty") == "uav1/arms/left/command: payload is empty (not JSON)"
     assert "empty" in _refused(bytearray())
 
 
 @pytest.mark.parametrize("literal", [b"NaN", b"Infinity", b"-Infinity"])
 def test_bare_nan_and_infinity_are_refused(literal: bytes) -> None:
-    assert _refused(literal).endswith("payload must be a JSON object, got float")
+    assert _refused(literal, "non_finite").endswith(
+        f"payload has a non-finite number literal ({literal.decode()}): JSON has none")
 
 
 @pytest.mark.parametrize("literal", [b"NaN", b"Infinity", b"-Infinity"])
-def test_nan_and_infinity_in_an_object_are_named_by_the_field_readers(literal: bytes) -> None:
-    # read (Python's json does), then refused field by field as non_finite
-    payload = b'{"seq": 1, "stamp": 0, "position": [0, ' + literal + b", 0, 0]}"
-    obj = decode_json_object(payload, "k")
-    assert not math.isfinite(obj["position"][1])
-    with pytest.raises(CommandRejected) as info:
-        decode_command(payload, "cmd")
-    assert info.value.reason == "non_finite"
-    assert "field 'position'[1] must be finite" in str(info.value)
-    with pytest.raises(PayloadError, match="field 'stamp' must be finite"):
-        decode_command(b'{"seq": 1, "stamp": ' + literal + b', "position": [0, 0, 0, 0]}')
+def test_nan_and_infinity_anywhere_are_non_finite(literal: bytes) -> None:
+    # JSON has no such literal and no process sends one: refused before any field is read, in a
+    # field the decoder reads or one it ignores
+    for payload in (b'{"seq": 1, "stamp": 0, "position": [0, ' + literal + b", 0, 0]}",
+                    b'{"seq": 1, "stamp": ' + literal + b', "position": [0, 0, 0, 0]}',
+                    b'{"seq": 1, "stamp": 0, "position": [0, 0, 0, 0], "x": [' + literal + b"]}"):
+        assert "non-finite number literal" in _refused(payload, "non_finite")
+        with pytest.raises(CommandRejected) as info:
+            decode_command(payload, "cmd")
+        assert info.value.reason == "non_finite" and info.value.drop_reason == "non_finite"
 
 
 @pytest.mark.parametrize("digits", ["1" * 400, "-" + "9" * 400, "7" * 5000])
 def test_a_huge_integer_is_refused(digits: str) -> None:
     n = len(digits.lstrip("-"))
     expected = f"payload has an integer too large for a number ({n} digits)"
-    assert _refused(digits.encode()).endswith(expected)
+    assert _refused(digits.encode(), "huge_number").endswith(expected)
     for payload in (b'{"seq": 1, "stamp": ' + digits.encode() + b', "position": [0, 0, 0, 0]}',
                     b'{"seq": ' + digits.encode() + b', "stamp": 0, "position": [0, 0, 0, 0]}',
                     b'{"a": [0, {"b": ' + digits.encode() + b"}]}"):
-        assert _refused(payload).endswith(expected)
+        assert _refused(payload, "huge_number").endswith(expected)
         with pytest.raises(CommandRejected, match="integer too large"):
             decode_command(payload, "cmd")  # never an OverflowError from float()
 
@@ -118,15 +138,107 @@ def test_large_integers_that_fit_a_float_are_read() -> None:
     assert obj["a"] == pytest.approx(1e30) and math.isfinite(float(obj["b"]))
 
 
-@pytest.mark.parametrize("payload, problem", [
-    (b"not json", "not JSON"),
-    (b'{"a": 1', "not JSON"),
-    (b"[0, 0, 0, 0]", "must be a JSON object, got list"),
-    (b'"text"', "must be a JSON object, got str"),
-    (b"null", "must be a JSON object, got NoneType"),
+@pytest.mark.parametrize("literal", [b"1e400", b"-1e400", b"1" * 400 + b".5", b"9" * 400 + b"e-5"])
+def test_a_number_that_overflows_a_double_is_refused(literal: bytes) -> None:
+    for payload in (literal, b'{"seq": 1, "stamp": ' + literal + b', "position": [0, 0, 0, 0]}'):
+        assert "number too large for a double" in _refused(payload, "huge_number")
+
+
+@pytest.mark.parametrize("payload, problem, reason", [
+    (b"not json", "not JSON", "not_json"),
+    (b'{"a": 1', "not JSON", "not_json"),
+    (b"[0, 0, 0, 0]", "must be a JSON object, got list", "not_object"),
+    (b'"text"', "must be a JSON object, got str", "not_object"),
+    (b"null", "must be a JSON object, got NoneType", "not_object"),
+    (b"1" * 400, "integer too large", "huge_number"),
 ])
-def test_other_bad_payloads_are_named(payload: bytes, problem: str) -> None:
-    assert problem in _refused(payload)
+def test_other_bad_payloads_are_named(payload: bytes, problem: str, reason: str) -> None:
+    assert problem in _refused(payload, reason)
+
+
+_COMMAND = {"seq": 1, "stamp": 0.5, "position": [0.0, 1.5, 0.0, 0.0]}
+_STATUS = {"mode": "hold", "watchdog": True, "clamped": [False] * 4, "at_stop": [False] * 4,
+           "counters": {"accepted": 0}, "clock": "wall"}
+_STATE = {"seq": 3, "stamp": 0.5, "side": "left", "position": [0.0] * 4, "velocity": [0.0] * 4,
+          "load": [0.0] * 4, "status": _STATUS}
+
+
+def _reason(decode, obj: dict) -> str:
+    with pytest.raises(PayloadError) as info:
+        decode(json.dumps(obj).encode())
+    return info.value.drop_reason
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("seq", None, "missing_field"), ("seq", "1", "wrong_type"), ("seq", -1, "bad_value"),
+    ("seq", True, "wrong_type"), ("stamp", None, "missing_field"), ("stamp", "0", "wrong_type"),
+    ("position", None, "missing_field"), ("position", {"a": 1}, "wrong_type"),
+    ("position", [0, "x", 0, 0], "wrong_type"), ("position", [0, 0, 0], "bad_value"),
+    ("velocity", [0, 0], "bad_value"),
+])
+def test_command_field_faults_are_classified(field: str, value, reason: str) -> None:
+    obj = {k: v for k, v in _COMMAND.items() if k != field}
+    if value is not None:
+        obj[field] = value
+    assert _reason(decode_command, obj) == reason
+    state = {k: v for k, v in _STATE.items() if k != field}  # a state requires a velocity too
+    if value is not None:
+        state[field] = value
+    assert _reason(decode_state, state) == reason
+
+
+@pytest.mark.parametrize("field, value, reason", [
+    ("status", None, "missing_field"), ("status", [1], "wrong_type"), ("side", 1, "wrong_type"),
+    ("load", None, "missing_field"), ("status.mode", None, "missing_field"),
+    ("status.mode", "run", "bad_value"), ("status.mode", 1, "wrong_type"),
+    ("status.watchdog", "yes", "wrong_type"), ("status.counters", {"a": -1}, "bad_value"),
+    ("status.counters", {"a": "1"}, "wrong_type"), ("status.clamped", [True], "bad_value"),
+])
+def test_state_field_faults_are_classified(field: str, value, reason: str) -> None:
+    obj = json.loads(json.dumps(_STATE))
+    target, name = (obj["status"], field.split(".")[1]) if "." in field else (obj, field)
+    target.pop(name)
+    if value is not None:
+        target[name] = value
+    assert _reason(decode_state, obj) == reason
+
+
+def test_clock_and_ack_field_faults_are_classified() -> None:
+    clock = Clock()
+    assert _reason(clock.on_clock_sample, {"speed": 1.0}) == "missing_field"
+    assert _reason(clock.on_clock_sample, {"sim_time_s": "1"}) == "wrong_type"
+    assert _reason(clock.on_clock_sample, {"sim_time_s": 1.0, "speed": -1.0}) == "bad_value"
+    tick = {"sim_time_s": 1.0, "lockstep": True}
+    with pytest.raises(PayloadError) as info:
+        decode_clock_tick({**tick, "acks": [1]})
+    assert info.value.drop_reason == "wrong_type"
+    with pytest.raises(PayloadError) as info:
+        decode_clock_tick({"lockstep": True})
+    assert info.value.drop_reason == "missing_field"
+    assert _reason(decode_turn_ack, {}) == "missing_field"
+    assert _reason(decode_turn_ack, {"sim_time_s": [0]}) == "wrong_type"
+    assert _reason(decode_turn_ack, {"sim_time_s": 0, "mavlink": {"system_id": 1, "component_id": 1}}) == "missing_field"
+    assert _reason(decode_turn_ack, {"sim_time_s": 0, "arm_state_seq": {"left": -2}}) == "bad_value"
+    assert _reason(decode_info, {"namespace": "uav1"}) == "missing_field"
+
+
+def test_intake_drops_count_per_intake_per_reason() -> None:
+    drops = IntakeDrops()
+    for payload in (b"", b"[", b"[1]", b"{\"a\": NaN}", b"[" * DEEP):
+        try:
+            decode_json_object(payload, "k")
+        except PayloadError as exc:
+            drops.drop("clock", exc)
+    drops.count("arm_state", DropReason.WRONG_TYPE)
+    drops.drop("arm_state", CommandRejected("stale_seq", "k: seq 1 is not above 2"))
+    assert drops.snapshot() == {
+        "arm_state": {"wrong_type": 1, "bad_value": 1},
+        "clock": {"empty": 1, "too_deep": 1, "non_finite": 1, "not_json": 1, "not_object": 1},
+    }
+    assert drops.total() == 7
+    assert json.loads(encode_intake_drops("companion", drops)) == {
+        "process": "companion", "reasons": list(DROP_REASONS), "dropped": drops.snapshot()}
+    assert set(DROP_REASONS) == {r.value for r in DropReason} and len(DROP_REASONS) == 11
 
 
 def _dict_or_payload_error(payload) -> None:
@@ -134,6 +246,7 @@ def _dict_or_payload_error(payload) -> None:
         obj = decode_json_object(payload, "k")
     except PayloadError as exc:
         assert str(exc).startswith("k: payload ")
+        assert exc.drop_reason in DROP_REASONS
     else:
         assert isinstance(obj, dict)
 
