@@ -22,6 +22,7 @@ from companion.control.records import (
     safety_margins,
     task_records,
 )
+from companion.events import EventCode
 from companion.flightlog import FlightLogWriter
 from companion.missions import schema as S
 from companion.tpik import Solution
@@ -213,7 +214,7 @@ def run_movo_mission(
                     on_step(phase.type, t, rec.min_margin)
         success, result_reason = rec.check_success()
     except Exception as exc:  # log what happened, then let the CLI report it
-        log.event(t, f"run aborted: {exc!r}", level="ERROR")
+        log.event(t, f"run aborted: {exc!r}", code=EventCode.MISSION_ABORTED, level="ERROR")
         log.close(success=False, reason=f"aborted: {exc}", steps=rec.step, t=t)
         raise
     log.close(success=success, reason=result_reason, steps=rec.step, t=t)

@@ -7,6 +7,7 @@ renders it for a terminal. Times are log times (s, the sim clock when there was 
 from __future__ import annotations
 
 import math
+import textwrap
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
@@ -74,7 +75,8 @@ class LogInfo:
     phases: list[dict[str, Any]] = field(default_factory=list)  # {phase, start_s, end_s}
     tasks: list[TaskStats] = field(default_factory=list)
     smallest_safety_margin: dict[str, Any] | None = None
-    failsafes: list[dict[str, Any]] = field(default_factory=list)
+    failsafes: list[dict[str, Any]] = field(default_factory=list)  # {t_s, code, message}
+    events: dict[str, int] = field(default_factory=dict)  # /events records per code (companion/events.py)
     result: dict[str, Any] | None = None
     criteria: list[dict[str, Any]] = field(default_factory=list)  # the mission's success criteria, judged
 
@@ -248,8 +250,11 @@ def log_info(log: FlightLog) -> LogInfo:
     info.smallest_safety_margin = best
     ev = log.topic("/events")
     for lt, msg in zip(ev.log_time_ns, ev.messages, strict=True):
+        code = str(msg.get("code", ""))  # "" in a log written before the codes
+        info.events[code] = info.events.get(code, 0) + 1
         if str(msg.get("name", "")).endswith("failsafe") or str(msg.get("message", "")).startswith("failsafe"):
-            info.failsafes.append({"t_s": lt / 1e9, "message": msg.get("message", "")})
+            info.failsafes.append({"t_s": lt / 1e9, "code": code, "message": msg.get("message", "")})
+    info.events = dict(sorted(info.events.items()))
     info.result = log.summary
     info.criteria = judge_success(log)
     return info
@@ -346,12 +351,16 @@ def judge_success(log: FlightLog) -> list[dict[str, Any]]:
 
 
 def _phases(log: FlightLog) -> list[dict[str, Any]]:
-    """Phase intervals from the ``phase ...`` events, else from the phase field of /tasks."""
+    """Phase intervals from the ``phase.<name>`` events (the ``phase <name>`` message in a log
+    written before the event codes), else from the phase field of /tasks."""
     ev = log.topic("/events")
     marks = []
     for lt, msg in zip(ev.log_time_ns, ev.messages, strict=True):
+        code = str(msg.get("code", ""))
         text = str(msg.get("message", ""))
-        if msg.get("name") == "companion.phase" and text.startswith("phase "):
+        if code.startswith("phase."):
+            marks.append((lt / 1e9, code[len("phase."):]))
+        elif not code and msg.get("name") == "companion.phase" and text.startswith("phase "):
             marks.append((lt / 1e9, text[len("phase ") :].split(":")[0].strip()))
     if not marks:
         td = log.topic("/tasks")
@@ -429,7 +438,12 @@ def format_info(info: LogInfo) -> str:
     if info.failsafes:
         L.append(f"failsafes ({len(info.failsafes)}):")
         for f in info.failsafes:
-            L.append(f"  t = {f['t_s']:.3f} s: {f['message']}")
+            code = f"[{f['code']}] " if f.get("code") else ""
+            L.append(f"  t = {f['t_s']:.3f} s: {code}{f['message']}")
     else:
         L.append("failsafes: none")
+    if info.events:
+        L.append(f"events by code ({sum(info.events.values())}):")
+        L.extend(textwrap.wrap(", ".join(f"{c or '(no code)'} {n}" for c, n in info.events.items()), 100,
+                               initial_indent="  ", subsequent_indent="  ", break_on_hyphens=False))
     return "\n".join(L)

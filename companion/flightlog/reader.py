@@ -28,7 +28,7 @@ from mcap.stream_reader import breakup_chunk
 
 from companion.errors import CompanionError
 from companion.flightlog.schemas import TOPICS
-from companion.flightlog.writer import LIBRARY
+from companion.flightlog.writer import SAME_CHANNEL_ORDER
 
 __all__ = ["read_log", "FlightLog", "TopicData", "Recovery", "LostSpan", "LogReadError"]
 
@@ -183,7 +183,7 @@ class _Collector:
             if ch in self.channels:
                 topic, sid = self.channels[ch]
                 schema = self.schemas.get(sid, TOPICS[topic].schema_name if topic in TOPICS else "")
-            elif (self.library in ("", LIBRARY)) and 1 <= ch <= len(fallback_names):
+            elif (self.library in ("", *SAME_CHANNEL_ORDER)) and 1 <= ch <= len(fallback_names):
                 topic = fallback_names[ch - 1]
                 schema = TOPICS[topic].schema_name
                 unknown_channels.add(ch)

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from companion.events import EventCode
+
 __all__ = ["TOPICS", "TopicSpec", "FOXGLOVE_LOG_LEVELS", "schema_for"]
 
 _num = {"type": "number"}
@@ -79,7 +81,8 @@ FRAME_TRANSFORM: dict[str, Any] = {
 #: foxglove.Log levels (foxglove.LogLevel enum).
 FOXGLOVE_LOG_LEVELS: dict[str, int] = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
 
-#: foxglove.Log, as published by Foxglove.
+#: foxglove.Log, as published by Foxglove, plus the companion's ``code`` (an extra field: Foxglove's
+#: log panel shows the others and ignores it).
 LOG: dict[str, Any] = {
     "title": "foxglove.Log",
     "description": "A log message",
@@ -97,8 +100,14 @@ LOG: dict[str, Any] = {
         "name": {"type": "string", "description": "Process or node name"},
         "file": {"type": "string", "description": "Filename"},
         "line": {"type": "integer", "minimum": 0, "description": "Line number in the file"},
+        "code": {
+            "type": "string",
+            "enum": [c.value for c in EventCode],
+            "description": "the companion's stable event code (companion/events.py, docs/log-format.md); "
+            "match it, not the message",
+        },
     },
-    "required": ["timestamp", "level", "message", "name", "file", "line"],
+    "required": ["timestamp", "level", "message", "name", "file", "line", "code"],
 }
 
 _TASK = _obj(

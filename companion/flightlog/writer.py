@@ -34,12 +34,16 @@ import orjson
 from mcap.writer import CompressionType, Writer
 
 from companion.errors import CompanionError
+from companion.events import EventCode, failsafe_code, phase_code
 from companion.flightlog.schemas import FOXGLOVE_LOG_LEVELS, TOPICS
 
 __all__ = ["FlightLogWriter", "TaskRecord", "Transform", "LogWriteError", "LIBRARY", "FLUSH_PERIOD_S"]
 
-#: The writer's library string in the MCAP header (the reader uses it to trust the topic order).
-LIBRARY = "companion.flightlog/1"
+#: The writer's library string in the MCAP header (the reader uses it to trust the topic order);
+#: the number is the log format's version: 2 added the ``code`` of every ``/events`` record.
+LIBRARY = "companion.flightlog/2"
+#: Versions written with the same channel order (a reader may name their channels by it).
+SAME_CHANNEL_ORDER = ("companion.flightlog/1", LIBRARY)
 #: At most this much log time or wall time is buffered before a chunk is written (s).
 FLUSH_PERIOD_S = 0.5
 
@@ -396,28 +400,50 @@ class FlightLogWriter:
             },
         )
 
-    def event(self, t: float, message: str, *, level: str = "INFO", name: str = "companion", file: str = "", line: int = 0) -> None:
-        """``/events`` as foxglove.Log. ``level``: DEBUG, INFO, WARNING, ERROR, FATAL."""
+    def event(
+        self, t: float, message: str, *, code: EventCode | str, level: str = "INFO", name: str = "companion",
+        file: str = "", line: int = 0,
+    ) -> None:
+        """``/events`` as foxglove.Log, with the companion's ``code`` (:class:`companion.events.EventCode`,
+        what readers match) beside the human-readable ``message``. ``level``: DEBUG, INFO, WARNING,
+        ERROR, FATAL."""
         lv = FOXGLOVE_LOG_LEVELS.get(level.upper())
         if lv is None:
             raise LogWriteError(f"level must be one of {', '.join(FOXGLOVE_LOG_LEVELS)}, got {level!r}")
+        try:
+            code = EventCode(code)
+        except ValueError:
+            raise LogWriteError(f"unknown event code {code!r} (see companion/events.py)") from None
         self.write(
             "/events",
             t,
-            {"timestamp": _stamp(t), "level": lv, "message": str(message), "name": name, "file": file, "line": int(line)},
+            {"timestamp": _stamp(t), "level": lv, "message": str(message), "name": name, "file": file,
+             "line": int(line), "code": code.value},
         )
 
     def phase_change(self, t: float, phase: str, detail: str = "") -> None:
-        """An event ``phase <name>`` (name ``companion.phase``)."""
-        self.event(t, f"phase {phase}" + (f": {detail}" if detail else ""), name="companion.phase")
+        """An event ``phase <name>`` (code ``phase.<name>``, name ``companion.phase``)."""
+        try:
+            code = phase_code(phase)
+        except ValueError as exc:
+            raise LogWriteError(str(exc)) from None
+        self.event(t, f"phase {phase}" + (f": {detail}" if detail else ""), code=code, name="companion.phase")
 
     def task_activation(self, t: float, task: str, active: bool) -> None:
-        """An event ``task <name> activated|deactivated`` (name ``companion.task``)."""
-        self.event(t, f"task {task} {'activated' if active else 'deactivated'}", name="companion.task")
+        """An event ``task <name> activated|deactivated`` (code ``task.activated|deactivated``,
+        name ``companion.task``)."""
+        self.event(t, f"task {task} {'activated' if active else 'deactivated'}",
+                   code=EventCode.TASK_ACTIVATED if active else EventCode.TASK_DEACTIVATED, name="companion.task")
 
     def failsafe(self, t: float, kind: str, detail: str = "") -> None:
-        """A failsafe event (level WARNING, name ``companion.failsafe``): ``failsafe <kind>: detail``."""
-        self.event(t, f"failsafe {kind}" + (f": {detail}" if detail else ""), level="WARNING", name="companion.failsafe")
+        """A failsafe event (code ``failsafe.<kind>``, level WARNING, name ``companion.failsafe``):
+        ``failsafe <kind>: detail``."""
+        try:
+            code = failsafe_code(kind)
+        except ValueError as exc:
+            raise LogWriteError(str(exc)) from None
+        self.event(t, f"failsafe {kind}" + (f": {detail}" if detail else ""), code=code, level="WARNING",
+                   name="companion.failsafe")
 
     def truth(
         self,

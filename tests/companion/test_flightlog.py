@@ -15,6 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from companion.events import EventCode
 from companion.flightlog import FlightLogWriter, LogReadError, LogWriteError, read_log
 from companion.flightlog.info import log_info
 from companion.flightlog.schemas import FOXGLOVE_LOG_LEVELS, TOPICS
@@ -73,7 +74,7 @@ def test_info_numbers_are_exact(synth: tuple[Path, dict]) -> None:
     assert ee.activations is None and ee.priority == 6
     np.testing.assert_allclose(ee.max_position_error_m, norms.max(), rtol=1e-12)  # ee_position: all 3 are position
     assert [f["t_s"] for f in info.failsafes] == [5.0]
-    assert "mocap_lost" in info.failsafes[0]["message"]
+    assert info.failsafes[0]["code"] == EventCode.FAILSAFE_MOCAP_LOST
     assert info.complete and info.result["success"] is True and info.result["steps"] == STEPS
     # ground truth: the elbow of /truth (every other step) is TRUTH_OFFSET above the measured one
     q_truth = truth["q"][::2] + TRUTH_OFFSET
@@ -131,7 +132,8 @@ def test_foxglove_schemas_match_the_foxglove_sdk(synth: tuple[Path, dict]) -> No
     assert set(ft["properties"]["translation"]["properties"]) == {"x", "y", "z"}
     assert set(ft["properties"]["rotation"]["properties"]) == {"x", "y", "z", "w"}
     lg = TOPICS["/events"].schema
-    assert set(lg["properties"]) == {"timestamp", "level", "message", "name", "file", "line"}
+    # Foxglove's fields, plus the companion's event code (docs/log-format.md)
+    assert set(lg["properties"]) == {"timestamp", "level", "message", "name", "file", "line", "code"}
     assert {k.upper(): int(getattr(fm.LogLevel, k.capitalize())) for k in FOXGLOVE_LOG_LEVELS} == FOXGLOVE_LOG_LEVELS
     log = read_log(synth[0])
     # The logged JSON builds the SDK's own messages (unknown field names raise TypeError), and the
@@ -145,15 +147,15 @@ def test_foxglove_schemas_match_the_foxglove_sdk(synth: tuple[Path, dict]) -> No
     assert set(re.findall(r"(\w+)=", repr(obj).split("(", 1)[1])) >= set(ft["properties"])
     top = set(re.findall(r"(?:^|, )(\w+)=", repr(obj)[len("FrameTransform("):]))
     assert top == set(ft["properties"])
-    e = log.topic("/events").messages[0]
+    e = {k: v for k, v in log.topic("/events").messages[0].items() if k != "code"}
     lobj = fm.Log(**{**e, "timestamp": fm.Timestamp(**e["timestamp"]), "level": fm.LogLevel.Info})
-    assert set(re.findall(r"(?:^|, )(\w+)=", repr(lobj)[len("Log("):])) == set(lg["properties"])
+    assert set(re.findall(r"(?:^|, )(\w+)=", repr(lobj)[len("Log("):])) == set(lg["properties"]) - {"code"}
     assert e["level"] == int(fm.LogLevel.Info)
     for name in ("foxglove.FrameTransform", "foxglove.Log"):
         cls = getattr(fm, name.split(".")[1])
         assert cls.get_schema().name == name
         for field in TOPICS["/tf" if "Frame" in name else "/events"].schema["properties"]:
-            assert field.encode() in cls.get_schema().data
+            assert field == "code" or field.encode() in cls.get_schema().data
 
 
 def test_writer_rejects_non_finite_values(tmp_path: Path) -> None:
@@ -165,7 +167,9 @@ def test_writer_rejects_non_finite_values(tmp_path: Path) -> None:
     with pytest.raises(LogWriteError, match="unknown topic '/nope'"):
         w.write("/nope", 0.0, {})
     with pytest.raises(LogWriteError, match="level must be one of"):
-        w.event(0.0, "x", level="LOUD")
+        w.event(0.0, "x", code=EventCode.VEHICLE_STATE, level="LOUD")
+    with pytest.raises(LogWriteError, match="unknown event code 'no.such_code'"):
+        w.event(0.0, "x", code="no.such_code")
     w.close()
     assert read_log(tmp_path / "x.mcap").complete
 
@@ -195,7 +199,7 @@ def test_wall_clock_flush_when_log_time_stands_still(tmp_path: Path) -> None:
     clock = [0.0]
     path = tmp_path / "wall.mcap"
     w = FlightLogWriter(path, background_flush=False, wall_clock=lambda: clock[0])
-    w.event(1.0, "first")
+    w.event(1.0, "first", code=EventCode.VEHICLE_STATE)
     assert len(read_log(_crash_copy(path, tmp_path / "c.mcap")).topic("/events")) == 0  # still buffered
     clock[0] = 0.6
     assert w.flush_if_due()
@@ -207,7 +211,7 @@ def test_background_thread_flushes_without_new_messages(tmp_path: Path) -> None:
     path = tmp_path / "bg.mcap"
     w = FlightLogWriter(path)
     try:
-        w.event(0.0, "hello")
+        w.event(0.0, "hello", code=EventCode.VEHICLE_STATE)
         deadline = time.monotonic() + 20.0
         n = 0
         while time.monotonic() < deadline:

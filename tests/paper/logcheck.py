@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from companion.events import EventCode
 from companion.flightlog import FlightLog, read_log
 
 __all__ = ["TaskSeries", "MissionLog", "load"]
@@ -161,10 +162,10 @@ def nominal_mask(log: MissionLog, t_s: np.ndarray, settle_s: float = 1.0, lead_s
     for m in log.log.topic("/events").messages:
         ts = m.get("timestamp", {})
         t = ts.get("sec", 0) + ts.get("nsec", 0) / 1e9
-        msg = m.get("message", "")
-        if msg.startswith("failsafe: holding") and hold is None:
+        code = m.get("code", "")
+        if code == EventCode.HOLD_STARTED and hold is None:
             hold = t
-        elif msg.startswith("failsafe cleared") and hold is not None:
+        elif code in (EventCode.HOLD_CLEARED, EventCode.OFFBOARD_RETAKEN) and hold is not None:
             bad.append((hold, t))
             hold = None
     if hold is not None:

@@ -24,6 +24,7 @@ from typer.testing import CliRunner
 
 from companion.cli import app as cli_app
 from companion.control.records import SAFETY_TOLERANCE
+from companion.events import EventCode
 from companion.flightlog.plot import fov_misalignment_deg
 from companion.missions.loader import load_mission_text
 
@@ -119,8 +120,8 @@ def assert_flown(run: Run) -> None:
     assert proc.returncode == 0, run.explain()
     assert "failsafes:" not in proc.stdout, run.explain()
     assert "deadline misses 0" in proc.stdout, run.explain()
-    events = [m.get("message", "") for m in run.log.log.topic("/events").messages]
-    assert "landed and disarmed" in events, "the vehicle did not land and disarm"
+    codes = [m.get("code", "") for m in run.log.log.topic("/events").messages]
+    assert EventCode.VEHICLE_LANDED in codes, "the vehicle did not land and disarm"
     assert_completed(run)
     # lockstep: execute ran its exact number of steps, each one control period after the last
     tasks = [m for m in run.log.log.topic("/tasks").messages if m["phase"] == "execute"]

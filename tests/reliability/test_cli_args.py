@@ -103,7 +103,7 @@ def outcomes(tmp_path_factory) -> dict[str, Outcome]:
     tmp = tmp_path_factory.mktemp("cli")
     log = tmp / "tiny.mcap"
     w = FlightLogWriter(log, background_flush=False)
-    w.event(0.0, "a log for the option tests")
+    w.event(0.0, "a log for the option tests", code="vehicle.state")
     w.close()
     with concurrent.futures.ThreadPoolExecutor(max_workers=4) as pool:
         futures = {c.id: pool.submit(_run, c, log, tmp / "csv") for c in CASES}
