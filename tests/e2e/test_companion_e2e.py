@@ -14,8 +14,10 @@ import numpy as np
 import pytest
 
 from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
+from companion.events import EventCode
 from companion.flightlog import read_log
 from companion.flightlog.reader import _decode_chunk, _resync
+from companion.flightlog.schemas import schema_for
 
 from .stack import BIN, REPO, LossyRelay, Stack, stop
 
@@ -28,12 +30,28 @@ TOPICS = ["/tasks", "/state/estimate", "/state/joints", "/setpoint/vehicle", "/s
 
 
 def events(log) -> list[str]:
+    """The messages of ``/events`` (for people: assertions match the codes)."""
     return [m["message"] for m in log.topic("/events").messages]
 
 
+def codes(log) -> list[str]:
+    """The codes of ``/events``, in order (companion/events.py, docs/log-format.md)."""
+    return [m["code"] for m in log.topic("/events").messages]
+
+
 def phases(log) -> list[str]:
-    return [m["message"].split()[1].rstrip(":") for m in log.topic("/events").messages
-            if m["name"] == "companion.phase"]
+    return [c.removeprefix("phase.") for c in codes(log) if c.startswith("phase.")]
+
+
+def assert_event_codes(log) -> None:
+    """Every ``/events`` record of the flight has a code of :class:`EventCode` and matches the
+    ``/events`` schema (the code's enum included)."""
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(schema_for("/events").schema)
+    for m in log.topic("/events").messages:
+        assert m.get("code") in set(EventCode), m
+        validator.validate(m)
 
 
 def run_companion(argv: list[str], timeout_s: float = 240) -> subprocess.CompletedProcess[str]:
@@ -69,7 +87,7 @@ def test_demo_mission_end_to_end(tmp_path: Path) -> None:
         log = read_log(log_path)
         kinds = failsafe_kinds(log)
         cleared = [m["message"] for m in log.topic("/events").messages
-                   if m["message"].startswith("failsafe cleared")]
+                   if m["code"] in (EventCode.HOLD_CLEARED, EventCode.OFFBOARD_RETAKEN)]
         print(f"\nfree-running on a loaded machine: staleness failsafes {kinds}, {len(cleared)} cleared")
         assert proc.returncode == 1 and kinds and set(kinds) <= {"arms_stale", "mocap_lost"}, proc.stdout + proc.stderr
         assert len(cleared) == len(kinds), (kinds, cleared)
@@ -128,7 +146,7 @@ def test_mocap_loss_fails_safe(tmp_path: Path) -> None:
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert "Traceback" not in proc.stderr
     log = read_log(log_path)
-    assert any("failsafe mocap_lost" in e for e in events(log)), events(log)
+    assert EventCode.FAILSAFE_MOCAP_LOST in codes(log), events(log)
     assert failsafe_kinds(log) == ["mocap_lost"], events(log)
     assert "failsafe_land" in phases(log)
     assert_landed_disarmed(log)
@@ -137,17 +155,18 @@ def test_mocap_loss_fails_safe(tmp_path: Path) -> None:
     # frozen arms are commanded at every tick all through the hold (in lockstep a loop step that
     # waited would show as a gap of more than one control period, however long it took).
     ev = log.topic("/events")
-    t_hold = next(t for t, m in zip(ev.times_s, ev.messages, strict=True) if m["message"].startswith("failsafe: holding"))
-    t_held = next(t for t, m in zip(ev.times_s, ev.messages, strict=True)
-                  if m["message"].startswith("failsafe: vehicle holding (AUTO.LOITER)"))
-    t_land = next(t for t, m in zip(ev.times_s, ev.messages, strict=True) if m["message"].startswith("phase failsafe_land"))
+    t_hold = next(t for t, m in zip(ev.times_s, ev.messages, strict=True) if m["code"] == EventCode.HOLD_STARTED)
+    t_held = next(t for t, m in zip(ev.times_s, ev.messages, strict=True) if m["code"] == EventCode.HOLD_CONFIRMED)
+    t_land = next(t for t, m in zip(ev.times_s, ev.messages, strict=True)
+                  if m["code"] == EventCode.PHASE_FAILSAFE_LAND)
     sp = log.topic("/setpoint/joints").times_s
     during = sp[(sp >= t_hold) & (sp <= t_land)]
     assert t_hold < t_held < t_land and during.size > 50, (t_hold, t_held, t_land, during.size)
     assert float(np.max(np.diff(during))) <= CONTROL_DT_S + 1e-6, float(np.max(np.diff(during)))
     # the blackout starts at 12 s (stamps >= 12 s are lost; the last sample, stamped 11.99 s, comes
     # 5 ms later): mocap_lost when its age passes the estimator's timeout, in sim time
-    t_lost = next(t for t, m in zip(ev.times_s, ev.messages, strict=True) if m["message"].startswith("failsafe mocap_lost"))
+    t_lost = next(t for t, m in zip(ev.times_s, ev.messages, strict=True)
+                  if m["code"] == EventCode.FAILSAFE_MOCAP_LOST)
     print(f"\nmocap blackout 12-15 s: failsafe mocap_lost at {t_lost:.3f} s, hold at {t_hold:.3f} s, "
           f"AUTO.LOITER confirmed at {t_held:.3f} s, failsafe_land at {t_land:.3f} s; "
           f"{during.size} joint setpoints in between, largest gap {np.max(np.diff(during)) * 1000:.3f} ms")
@@ -155,10 +174,9 @@ def test_mocap_loss_fails_safe(tmp_path: Path) -> None:
 
 
 def failsafe_kinds(log) -> list[str]:
-    """The failsafes the supervisor raised, in order (not its holding/landing/cleared notes)."""
-    return [m["message"].split()[1].rstrip(":") for m in log.topic("/events").messages
-            if m["name"] == "companion.failsafe" and m["message"].startswith("failsafe ")
-            and m["message"].split()[1].rstrip(":") not in ("holding", "vehicle", "cleared", "landing")]
+    """The failsafes the supervisor raised, in order (codes ``failsafe.<kind>``; not the hold,
+    landing or OFFBOARD events that answered them)."""
+    return [c.removeprefix("failsafe.") for c in codes(log) if c.startswith("failsafe.")]
 
 
 def test_stale_arms_fail_safe(tmp_path: Path) -> None:
@@ -181,7 +199,7 @@ def test_stale_arms_fail_safe(tmp_path: Path) -> None:
         assert comp.returncode == 1, out + err
         assert "Traceback" not in err
         log = read_log(log_path)
-        assert any("failsafe arms_stale" in e for e in events(log)), events(log)
+        assert EventCode.FAILSAFE_ARMS_STALE in codes(log), events(log)
         assert failsafe_kinds(log) == ["arms_stale"], events(log)
         assert_landed_disarmed(log)
     finally:
@@ -228,8 +246,8 @@ def test_link_loss_fails_safe(tmp_path: Path) -> None:
         log = read_log(log_path)
         ev = log.topic("/events")
         evs = list(zip(ev.times_s, ev.messages, strict=True))
-        t_ll = next(t for t, m in evs if m["message"].startswith("link_lost") and t >= t_black0)
-        t_fs = next(t for t, m in evs if m["message"].startswith("failsafe link_lost") and t >= t_black0)
+        t_ll = next(t for t, m in evs if m["code"] == EventCode.LINK_LOST and t >= t_black0)
+        t_fs = next(t for t, m in evs if m["code"] == EventCode.FAILSAFE_LINK_LOST and t >= t_black0)
         print(f"\nblackout {t_black0:.2f}-{t_black1:.2f} s (sim): link_lost {t_ll - t_black0:.2f} s after its start, "
               f"failsafe at {t_fs:.2f} s; relay: forwarded {relay.forwarded}, dropped {relay.dropped}")
         # the last heartbeat through came at most 1 s (its period) before the blackout; the link
@@ -247,13 +265,13 @@ def test_link_loss_fails_safe(tmp_path: Path) -> None:
 
 def _in_phase(log_path: Path, phase: str) -> bool:
     """Whether the log being written has reached ``phase``: its chunks are decompressed and the
-    raw message bytes searched for the phase event, nothing decoded. (``read_log`` of the whole
+    raw message bytes searched for the phase event's code, nothing decoded. (``read_log`` of the whole
     growing log, every 0.25 s, held this process's GIL ~0.45 s a call and starved the tests'
     UDP relay thread beside it: datagrams seconds late, a link lost that no test had cut.)"""
     if not log_path.exists() or log_path.stat().st_size < 1000:
         return False
     data = log_path.read_bytes()
-    want = f'"message":"phase {phase}'.encode()
+    want = f'"code":"{EventCode(f"phase.{phase}")}"'.encode()
     pos = _resync(data, 0)
     while pos is not None:
         got = _decode_chunk(data, pos)
@@ -265,8 +283,7 @@ def _in_phase(log_path: Path, phase: str) -> bool:
             raw = getattr(r, "data", None)
             if raw is None:
                 continue
-            k = bytes(raw).find(want)
-            if k >= 0 and bytes(raw)[k + len(want): k + len(want) + 1] in (b'"', b":"):
+            if bytes(raw).find(want) >= 0:
                 return True
         pos = _resync(data, end)
     return False
@@ -293,8 +310,9 @@ def test_lockstep_at_speed_10_flies_without_starving_the_loop(tmp_path: Path) ->
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "lockstep" in proc.stdout
     log = read_log(log_path)
-    assert not [e for e in events(log) if e.startswith("failsafe")], events(log)
+    assert not failsafe_kinds(log), events(log)
     assert phases(log) == ["preflight", "takeoff", "move_to_start", "execute", "hold", "land", "done"]
+    assert_event_codes(log)
     assert_landed_disarmed(log)
     steps = np.array([m["t"] for m in log.topic("/tasks").messages])
     np.testing.assert_allclose(np.diff(steps), CONTROL_DT_S, atol=1e-6)
@@ -343,16 +361,18 @@ def test_a_vehicle_just_booted_is_armed_once_its_pre_arm_checks_pass(tmp_path: P
     # in lockstep from its first step (it waited for the vehicle, then took the simulator's ticks)
     steps = np.array([m["t"] for m in log.topic("/tasks").messages])
     np.testing.assert_allclose(np.diff(steps), CONTROL_DT_S, atol=1e-9)
-    waiting = [t for t, m in evs if m["message"].startswith("waiting for the vehicle's pre-arm checks")]
-    passed = [(t, m["message"]) for t, m in evs if m["message"].startswith("pre-arm checks passed")]
-    armed = next(t for t, m in evs if "Armed by external command" in m["message"])
+    waiting = [t for t, m in evs if m["code"] == EventCode.VEHICLE_PREARM_WAITING]
+    passed = [(t, m["message"]) for t, m in evs if m["code"] == EventCode.VEHICLE_PREARM_PASSED]
+    # PX4's own words, in the STATUSTEXT the event carries
+    armed = next(t for t, m in evs
+                 if m["code"] == EventCode.AUTOPILOT_STATUSTEXT and "Armed by external command" in m["message"])
     print(f"\nheard at sim {waiting[0] if waiting else float('nan'):.2f} s; {passed[0][1] if passed else 'no wait'}; "
           f"armed at {armed:.2f} s")
     assert waiting and passed and waiting[0] < ESTIMATOR_READY_S <= passed[0][0] <= armed, evs[:12]
     # the pre-arm bit comes with the first SYS_STATUS (1 Hz) after the estimator is ready
     assert ESTIMATOR_READY_S <= armed <= ESTIMATOR_READY_S + 1.1, armed
     assert not any("Arming denied" in m["message"] or "Preflight Fail" in m["message"] for _, m in evs)
-    t_off = next(t for t, m in evs if m["message"].startswith("OFFBOARD: the companion is in control"))
+    t_off = next(t for t, m in evs if m["code"] == EventCode.OFFBOARD_ENTERED)
     sp = log.topic("/setpoint/joints").times_s
     around = sp[(sp >= armed) & (sp <= t_off + 0.5)]
     assert around.size > 100, around.size

@@ -39,9 +39,10 @@ from pymavlink.dialects.v20 import common as mav2
 
 from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
 from aerial_interfaces.px4_modes import mode_name
+from companion.events import EventCode
 from companion.flightlog import read_log
 from tests.e2e.stack import REPO, LossyRelay, Stack, free_port
-from tests.e2e.test_companion_e2e import _in_phase, assert_landed_disarmed, events, phases
+from tests.e2e.test_companion_e2e import _in_phase, assert_landed_disarmed, codes, events, phases
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -301,7 +302,7 @@ def test_companion_sigkill_sim_failsafe_restart_and_resume(tmp_path: Path) -> No
         assert modes_after[:2] == ["AUTO.LOITER", "AUTO.LAND"], modes_after
         assert t_lost < t_land < t_ground < t_disarm
         log = read_log(log_c)
-        assert any("--resume: taking over" in e for e in events(log)), events(log)
+        assert EventCode.VEHICLE_RESUME_TAKEOVER in codes(log), events(log)
         assert "takeoff" not in phases(log)
 
 
@@ -368,17 +369,17 @@ def _link_flight(tmp_path: Path) -> None:
 
         # 20 % loss through execute: the mission goes on (no landing, execute completed, tracking held)
         lost_frac = lossy[1] / max(1, sum(lossy))
-        link_lost_in_loss = [t for t, m in evs if m["message"].startswith("link_lost") and t_loss0 <= t <= t_loss1]
+        link_lost_in_loss = [t for t, m in evs if m["code"] == EventCode.LINK_LOST and t_loss0 <= t <= t_loss1]
         # heartbeat silences longer than the link timeout, in sim time, as the companion heard them
         hb_t = log.topic("/mavlink/heartbeat").times_s
         silences = int(np.sum((np.diff(hb_t) > LINK_TIMEOUT_S) & (hb_t[:-1] >= t_loss0 - LINK_TIMEOUT_S) & (hb_t[:-1] <= t_loss1)))
         assert 0.15 < lost_frac < 0.25, lossy
         ph = phases(log)
         assert ph.index("execute") < ph.index("hold") < ph.index("failsafe_land"), ph
-        assert not any(m["message"].startswith("phase failsafe_land") for t, m in evs if t < t_black0)
+        assert not any(m["code"] == EventCode.PHASE_FAILSAFE_LAND for t, m in evs if t < t_black0)
         tasks = log.topic("/tasks")
-        t_exec = next(t for t, m in evs if m["message"].startswith("phase execute"))
-        t_hold = next(t for t, m in evs if m["message"].startswith("phase hold"))
+        t_exec = next(t for t, m in evs if m["code"] == EventCode.PHASE_EXECUTE)
+        t_hold = next(t for t, m in evs if m["code"] == EventCode.PHASE_HOLD)
         err_norm = np.array([np.linalg.norm(next(x["error"] for x in m["tasks"] if x["name"] == "left_ee_path"))
                              for m in tasks.messages])
         tt = tasks.times_s
@@ -408,13 +409,14 @@ def _link_flight(tmp_path: Path) -> None:
         # most: the 20 % MAVLink loss of this flight also takes IMU and attitude frames, and
         # which ones it takes depends on how the relay interleaves the two directions (wall time)
         assert len(recovered_fast) * 2 >= len(coasted), (coasted, recovered_fast)
-        assert not any("mocap_lost" in m["message"] for _, m in evs), [m["message"] for _, m in evs if "mocap" in m["message"]]
+        mocap_lost = {EventCode.ESTIMATION_MOCAP_LOST, EventCode.FAILSAFE_MOCAP_LOST}
+        assert not any(m["code"] in mocap_lost for _, m in evs), [m["message"] for _, m in evs if "mocap" in m["message"]]
 
         # 3 s blackout: link_lost within the timeout, failsafe, frozen arms, land after 2 s, regained
-        t_ll = next(t for t, m in evs if m["message"].startswith("link_lost") and t >= t_black0)
-        t_fs = next(t for t, m in evs if m["message"].startswith("failsafe link_lost") and t >= t_black0)
-        t_fl = next(t for t, m in evs if m["message"].startswith("phase failsafe_land") and t >= t_black0)
-        t_rg = next(t for t, m in evs if m["message"].startswith("link_regained") and t >= t_black0)
+        t_ll = next(t for t, m in evs if m["code"] == EventCode.LINK_LOST and t >= t_black0)
+        t_fs = next(t for t, m in evs if m["code"] == EventCode.FAILSAFE_LINK_LOST and t >= t_black0)
+        t_fl = next(t for t, m in evs if m["code"] == EventCode.PHASE_FAILSAFE_LAND and t >= t_black0)
+        t_rg = next(t for t, m in evs if m["code"] == EventCode.LINK_REGAINED and t >= t_black0)
         detect_s = t_ll - t_black0
         sp = log.topic("/setpoint/joints")
         ts = sp.times_s
@@ -439,7 +441,7 @@ def _link_flight(tmp_path: Path) -> None:
         np.testing.assert_array_equal(np.ptp(q[frozen], axis=0), np.zeros(8))
         np.testing.assert_allclose(t_fl - t_fs, RECOVER_TIMEOUT_S, atol=0.15)
         assert t_black1 - 0.1 <= t_rg <= t_black1 + 1.0 + 0.1, (t_rg, t_black1)  # the next heartbeat
-        assert any("failsafe: landing (AUTO.LAND)" in m["message"] for t, m in evs if t >= t_rg)
+        assert any(m["code"] == EventCode.FAILSAFE_LAND_CONFIRMED for t, m in evs if t >= t_rg)
         assert_landed_disarmed(log)
     finally:
         if comp is not None and comp.poll() is None:
@@ -481,7 +483,7 @@ def test_stuck_servo_is_detected_and_fails_safe(tmp_path: Path) -> None:
     log = read_log(log_path)
     ev = log.topic("/events")
     evs = list(zip(ev.times_s, ev.messages, strict=True))
-    t_exec = next(t for t, m in evs if m["message"].startswith("phase execute"))
+    t_exec = next(t for t, m in evs if m["code"] == EventCode.PHASE_EXECUTE)
     # commanded (zero-order hold of /setpoint/joints) vs measured (/state/joints) elbow
     sp, st = log.topic("/setpoint/joints"), log.topic("/state/joints")
     ts = sp.times_s
@@ -492,19 +494,20 @@ def test_stuck_servo_is_detected_and_fails_safe(tmp_path: Path) -> None:
     ok = idx >= 0
     diff = np.abs(cmd[idx[ok]] - meas[ok])
     t_diff = tm[ok]
-    fs = next((t, m) for t, m in evs if m["message"].startswith("failsafe arms_diverging"))
+    i_fs = next(i for i, (t, m) in enumerate(evs) if m["code"] == EventCode.FAILSAFE_ARMS_DIVERGING)
+    fs = evs[i_fs]
     t_fs = fs[0]
-    assert fs[1]["message"].startswith("failsafe arms_diverging: phase execute; "), fs
-    assert "diverging joints [3]" in fs[1]["message"], fs  # the stuck elbow, named in the log
+    # raised in execute: the last phase event before it
+    assert [m["code"] for _, m in evs[:i_fs] if m["code"].startswith("phase.")][-1] == EventCode.PHASE_EXECUTE, fs
+    assert "diverging joints [3]" in fs[1]["message"], fs  # the stuck elbow, named in the log (the detail)
     # the joint became unable to follow where the final run of |commanded - measured| >= the
     # divergence threshold before the failsafe began
     before = t_diff <= t_fs
     below = np.flatnonzero(before & (diff < DIVERGENCE_RAD))
     first = int(below[-1]) + 1 if below.size else 0
     t_exceed = float(t_diff[first])
-    t_fl = next(t for t, m in evs if m["message"].startswith("phase failsafe_land"))
-    failsafes = [m["message"].split()[1].rstrip(":") for t, m in evs if m["name"] == "companion.failsafe"
-                 and m["message"].startswith("failsafe ") and m["message"].split()[1].rstrip(":") not in ("holding", "vehicle", "cleared", "landing")]
+    t_fl = next(t for t, m in evs if m["code"] == EventCode.PHASE_FAILSAFE_LAND)
+    failsafes = [m["code"].removeprefix("failsafe.") for t, m in evs if m["code"].startswith("failsafe.")]
     print(f"\nstuck left elbow ({jam_s} s after the emulator's start; execute from {t_exec:.2f} s): commanded and measured first {DIVERGENCE_RAD} rad apart at {t_exceed:.3f} s, "
           f"arms_diverging at {t_fs:.3f} s ({(t_fs - t_exceed) * 1000:.0f} ms later; bound "
           f"{DIVERGENCE_TIME_S * 1000:.0f} ms + confirmation step + state period), failsafe_land "
@@ -560,8 +563,8 @@ def test_ground_station_takes_the_vehicle_and_the_companion_stands_down(tmp_path
         assert gcs.modes[-1][1] < t_switch + 0.5, gcs.modes  # no mode change after the switch
         log = read_log(log_path)
         evs = events(log)
-        stand = [e for e in evs if "left OFFBOARD for AUTO.LOITER" in e]
-        assert stand and "the arms hold where they are" in stand[0], evs
+        stand = [m["message"] for m in log.topic("/events").messages if m["code"] == EventCode.OFFBOARD_TAKEN_OVER]
+        assert stand and "AUTO.LOITER" in stand[0], evs  # the mode it left for, named
         assert "land" not in phases(log) and "failsafe_land" not in phases(log), phases(log)
         assert log.summary is not None and not log.summary["success"], log.summary
 
@@ -598,17 +601,17 @@ def test_companion_stall_past_the_offboard_timeout_takes_offboard_back(tmp_path:
         assert comp.returncode == 1, out + err
         assert "Traceback" not in err
         log = read_log(log_path)
-        evs = events(log)
-        assert not any("without the companion asking" in e for e in evs), evs
-        lost = [e for e in evs if e.startswith("failsafe offboard_lost")]
+        evs, cs = events(log), codes(log)
+        assert EventCode.OFFBOARD_TAKEN_OVER not in cs, evs
+        lost = [c for c in cs if c == EventCode.FAILSAFE_OFFBOARD_LOST]
         # the stall also silences everything the companion hears: the mocap, the arm states and
         # (1.4 s plus up to a 1 s heartbeat period over the 1.5 s link timeout) the heartbeats
-        stale = [e for e in evs if e.startswith(("failsafe mocap_lost", "failsafe arms_stale", "failsafe link_lost"))]
+        stale = [c for c in cs if c in (EventCode.FAILSAFE_MOCAP_LOST, EventCode.FAILSAFE_ARMS_STALE,
+                                        EventCode.FAILSAFE_LINK_LOST)]
         assert lost or stale, "\n".join(evs)
-        assert all("the setpoint stream paused" in e for e in lost), lost
-        again = [e for e in evs if e.startswith(("failsafe cleared: mission resumes", "failsafe cleared: OFFBOARD again"))]
+        again = [c for c in cs if c in (EventCode.HOLD_CLEARED, EventCode.OFFBOARD_RETAKEN)]
         assert again, "\n".join(evs)
-        print(f"\nstall of 1.4 s (sim): recovered through {'offboard_lost' if lost else stale[0].split(':')[0]}")
+        print(f"\nstall of 1.4 s (sim): recovered through {'offboard_lost' if lost else stale[0]}")
         assert "land" in phases(log), phases(log)  # the mission went on to its own landing
         assert_landed_disarmed(log)
 
@@ -649,7 +652,7 @@ def test_companion_stopped_in_lockstep_stops_the_clock_and_nothing_fails(tmp_pat
         assert comp.returncode == 0, out + err
         assert "Traceback" not in err
         log = read_log(log_path)
-        assert not [e for e in events(log) if e.startswith("failsafe")], events(log)
+        assert not [c for c in codes(log) if c.startswith("failsafe.")], events(log)
         assert gcs.text_time("Offboard signal lost") is None, gcs.texts
         tasks = log.topic("/tasks").messages
         np.testing.assert_allclose(np.diff([m["t"] for m in tasks]), CONTROL_DT_S, atol=1e-9)
