@@ -2,11 +2,7 @@
 
 from __future__ import annotations
 
-import os
-import queue
 import signal
-import socket
-import subprocess
 import sys
 import threading
 import time
@@ -17,20 +13,17 @@ import pytest
 
 from aerial_interfaces.arm_protocol import ArmState, decode_state
 from aerial_interfaces.bus import open_session
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from tests.support.ports import free_port
+from tests.support.processes import ReadyProcess
 
 
 def unique_namespace(prefix: str = "t") -> str:
     return f"{prefix}{uuid.uuid4().hex[:10]}"
 
 
-class Emulator:
-    """One ``arms-emulator`` process (started with ``python -m arms.cli``)."""
+class Emulator(ReadyProcess):
+    """One ``arms-emulator`` process (started with ``python -m arms.cli``), waited for until it
+    prints its ``ready`` line (30 s at most)."""
 
     def __init__(
         self, *extra: str, namespace: str | None = None, connect: str | None = None, listen: bool = True
@@ -43,34 +36,7 @@ class Emulator:
             args += ["--zenoh-listen", self.endpoint]
         if connect:
             args += ["--zenoh-connect", connect]
-        self.proc = subprocess.Popen(
-            [*args, *extra],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"},
-        )
-        lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=lambda: [lines.put(line) for line in self.proc.stdout], daemon=True).start()
-        deadline = time.monotonic() + 30.0
-        while True:
-            try:
-                line = lines.get(timeout=max(0.0, deadline - time.monotonic()))
-            except queue.Empty:
-                self.stop()
-                raise RuntimeError(f"arms-emulator did not start: {self.proc.stderr.read()}") from None
-            if "ready" in line:
-                break
-
-    def stop(self, sig: int = signal.SIGTERM) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        return self.proc.returncode
+        super().__init__([*args, *extra], ready="ready", timeout_s=30.0)
 
 
 class StateRecorder:

@@ -93,7 +93,7 @@ def test_zenoh_config_file_alone(tmp_path):
     port_file = tmp_path / "zenoh.json5"
     emu = None
     try:
-        from .conftest import free_port
+        from tests.support.ports import free_port
 
         port = free_port()
         port_file.write_text(

@@ -16,8 +16,9 @@ from aerial_interfaces.arm_protocol import HOME_POSITION_RAD
 from aerial_interfaces.bus import Keys, encode_json, open_session
 from arms.servo import ServoParams
 from companion.arm_client import ArmClient
+from tests.support.ports import free_port
 
-from .conftest import StateRecorder, Streamer, free_port
+from .conftest import StateRecorder, Streamer
 
 P = ServoParams()
 RES = P.encoder_resolution_rad

@@ -28,8 +28,9 @@ from aerial_interfaces.lockstep import (
 )
 from arms.emulator import LOCKSTEP_COMMAND_WAIT_S, ArmEmulator, EmulatorConfig, StuckJoint
 from arms.servo import ServoParams
+from tests.support.ports import free_port
 
-from .conftest import free_port, unique_namespace
+from .conftest import unique_namespace
 
 SIDES = ("left", "right")
 TICK_S = 0.01

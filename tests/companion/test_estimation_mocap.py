@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import socket
 import subprocess
 import sys
 import textwrap
@@ -15,6 +14,7 @@ import numpy as np
 from aerial_interfaces.bus import Clock, open_session
 from companion.estimation import StateEstimator
 from companion.mocap_client import MocapClient
+from tests.support.ports import free_tcp_port, free_udp_port
 
 PUBLISHER = textwrap.dedent(
     """
@@ -36,14 +36,6 @@ PUBLISHER = textwrap.dedent(
         time.sleep(0.01)
     """
 )
-
-
-def free_tcp_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def test_mocap_over_zenoh_feeds_the_estimator():
@@ -80,12 +72,9 @@ def test_mocap_over_zenoh_feeds_the_estimator():
 def test_attach_to_link_feeds_attitude_and_imu():
     from companion.estimation import attach_to_link
     from companion.link import MavlinkConnection
-    from companion.link.peer import MiniPx4
+    from tests.support.mini_px4 import MiniPx4
 
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
+    port = free_udp_port()
     clock = Clock()
     est = StateEstimator(clock=clock)
     conn = MavlinkConnection(f"udpin://127.0.0.1:{port}").start()

@@ -1,11 +1,10 @@
-"""The MAVLink link over real UDP against a PX4-like pymavlink peer (companion.link.peer.MiniPx4):
+"""The MAVLink link over real UDP against a PX4-like pymavlink peer (tests.support.mini_px4.MiniPx4):
 heartbeats, telemetry, commands with retries and typed errors, mode confirmation, the offboard
 stream, ODOMETRY and link loss. The peer is used for the faults the simulator cannot produce."""
 
 from __future__ import annotations
 
 import math
-import socket
 import time
 
 import numpy as np
@@ -26,15 +25,8 @@ from companion.link import (
     custom_mode_of,
 )
 from companion.link._mav import mavlink
-from companion.link.peer import MiniPx4
-
-
-def free_udp_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from tests.support.mini_px4 import MiniPx4
+from tests.support.ports import free_udp_port
 
 
 def wait_for(pred, timeout_s: float = 10.0, period_s: float = 0.01) -> bool:

@@ -5,7 +5,6 @@ the simulator's ground truth, land and disarm."""
 from __future__ import annotations
 
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -19,17 +18,10 @@ from aerial_interfaces.bus import Clock, open_session
 from companion.estimation import StateEstimator, attach_to_link
 from companion.link import CommandTemporarilyRejected, LinkState, VehicleLink
 from companion.mocap_client import MocapClient
+from tests.support.ports import free_tcp_port, free_udp_port
 
 pytestmark = pytest.mark.slow
 SPEED = 2.0
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def wait_for(pred, timeout_s: float, period_s: float = 0.02) -> bool:
@@ -44,9 +36,9 @@ def wait_for(pred, timeout_s: float, period_s: float = 0.02) -> bool:
 @pytest.fixture
 def sim(tmp_path: Path):
     exe = Path(sys.executable).parent / "vehicle-sim"
-    api_local, api_remote = free_port(), free_port()
+    api_local, api_remote = free_udp_port(), free_udp_port()
     ns = f"lk{uuid.uuid4().hex[:8]}"
-    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     log_path = tmp_path / "vehicle-sim.log"
     args = [str(exe), "--speed", str(SPEED), "--seed", "5", "--namespace", ns, "--zenoh-listen", endpoint,
             "--api-local-port", str(api_local), "--api-remote-port", str(api_remote), "--no-gcs-link"]

@@ -23,7 +23,6 @@ The fix, tested here with real UDP sockets and a fake clock:
 
 from __future__ import annotations
 
-import socket
 import threading
 import time
 
@@ -34,12 +33,7 @@ from pymavlink.dialects.v20 import common as mav2
 from companion.estimation import EstimatorConfig, MocapSample, StateEstimator
 from companion.link.connection import MavlinkConnection
 from companion.link.offboard import OffboardStream
-
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+from tests.support.ports import free_udp_port
 
 
 class FakeClock:
@@ -51,7 +45,7 @@ class FakeClock:
 
 
 def _link(clock: FakeClock) -> tuple[MavlinkConnection, mavutil.mavfile]:
-    port = _free_udp_port()
+    port = free_udp_port()
     conn = MavlinkConnection(f"udpin://127.0.0.1:{port}", threaded=False, time_source=clock).start()
     vehicle = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
     vehicle.mav.heartbeat_send(mav2.MAV_TYPE_HEXAROTOR, mav2.MAV_AUTOPILOT_PX4, 0, 0, mav2.MAV_STATE_STANDBY)
@@ -136,7 +130,7 @@ def test_the_setpoint_stream_never_pauses_while_the_loop_ticks() -> None:
     its end-of-tick keep-alive re-sends the last setpoint once a stream period has passed in the
     loop's time, so the vehicle never sees a pause of the companion's own making."""
     clock = FakeClock()
-    port = _free_udp_port()
+    port = free_udp_port()
     vehicle = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=1, source_component=1)
     conn = MavlinkConnection(f"udpout://127.0.0.1:{port}", threaded=False, time_source=clock).start()
     try:

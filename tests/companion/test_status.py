@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import socket
 import subprocess
 import sys
 import time
@@ -13,20 +12,13 @@ import pytest
 from typer.testing import CliRunner
 
 from companion.cli import app
-from companion.link.peer import MiniPx4
-
-
-def free_port(kind=socket.SOCK_DGRAM) -> int:
-    s = socket.socket(socket.AF_INET, kind)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
+from tests.support.mini_px4 import MiniPx4
+from tests.support.ports import free_tcp_port, free_udp_port
 
 
 @pytest.fixture
 def peer_port():
-    port = free_port()
+    port = free_udp_port()
     peer = MiniPx4(port, heartbeat_hz=2.0)
     peer.custom_mode = 0x60000  # OFFBOARD
     peer.armed = True
@@ -41,7 +33,7 @@ def peer_port():
 def test_one_shot_status_with_arms(peer_port):
     port, peer = peer_port
     ns = f"st_{uuid.uuid4().hex[:8]}"
-    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
+    endpoint = f"tcp/127.0.0.1:{free_tcp_port()}"
     arms = subprocess.Popen([sys.executable, "-m", "arms.cli", "--zenoh-listen", endpoint, "--namespace", ns],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
@@ -72,7 +64,7 @@ def test_watch_mode_and_errors(peer_port):
                                  "--duration", "1.0", "--period", "0.25"])
     assert result.exit_code == 0, result.output
     assert "OFFBOARD" in result.output
-    silent = runner.invoke(app, ["status", "--mavlink", f"udpin://127.0.0.1:{free_port()}", "--timeout", "0.3"])
+    silent = runner.invoke(app, ["status", "--mavlink", f"udpin://127.0.0.1:{free_udp_port()}", "--timeout", "0.3"])
     assert silent.exit_code == 1
     assert "no vehicle heartbeat on udpin://127.0.0.1:" in silent.output and "within 0.3 s" in silent.output
     bad = runner.invoke(app, ["status", "--mavlink", "udpin://127.0.0.1"])

@@ -8,45 +8,18 @@ nothing else: a failure is a bug, never a reason to fly again."""
 
 from __future__ import annotations
 
-import os
 import random
 import select
-import signal
 import socket
 import subprocess
-import sys
 import threading
 import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
 
-BIN = Path(sys.executable).parent
-REPO = Path(__file__).resolve().parents[2]
-
-
-def free_port(kind: int = socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def start(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
-    log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "wb") as f:
-        return subprocess.Popen(argv, stdout=f, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
-
-
-def stop(proc: subprocess.Popen[bytes] | None, sig: int = signal.SIGTERM) -> None:
-    if proc is None or proc.poll() is not None:
-        return
-    try:
-        os.killpg(proc.pid, signal.SIGCONT)
-        proc.send_signal(sig)
-        proc.wait(timeout=10)
-    except (subprocess.TimeoutExpired, ProcessLookupError):
-        proc.kill()
-        proc.wait(timeout=5)
+from tests.support.ports import free_port
+from tests.support.processes import BIN, start_logged, stop_session
 
 
 @dataclass
@@ -94,7 +67,7 @@ class Stack:
         return ["--lockstep", "--lockstep-peers", "companion,arms-emulator"] if self.lockstep else []
 
     def start_arms(self) -> None:
-        self.arms = start(
+        self.arms = start_logged(
             [str(BIN / "arms-emulator"), "--zenoh-listen", self.endpoint, "--namespace", self.namespace,
              *(["--lockstep"] if self.lockstep else []), *self.arms_args],
             self.tmp / "arms-emulator.log",
@@ -109,15 +82,15 @@ class Stack:
                 "--api-remote-port", str(remote_port or self.api_remote), *gcs, *self.sim_lockstep_args, *self.sim_args]
 
     def start_sim(self, remote_port: int | None = None, *, gcs_ports: tuple[int, int] | None = None) -> None:
-        self.sim = start(self.sim_argv(remote_port, gcs_ports=gcs_ports), self.tmp / "vehicle-sim.log")
+        self.sim = start_logged(self.sim_argv(remote_port, gcs_ports=gcs_ports), self.tmp / "vehicle-sim.log")
 
     def companion_argv(self, mission: Path, log: Path, url: str | None = None) -> list[str]:
         return [str(BIN / "companion"), "run", str(mission), "--mavlink", url or self.mavlink_url,
                 "--zenoh-connect", self.endpoint, "--namespace", self.namespace, "--log", str(log), "--no-live"]
 
     def close(self) -> None:
-        stop(self.sim)
-        stop(self.arms)
+        stop_session(self.sim)
+        stop_session(self.arms)
 
 
 class LossyRelay:

@@ -18,8 +18,9 @@ from companion.events import EventCode
 from companion.flightlog import read_log
 from companion.flightlog.reader import _decode_chunk, _resync
 from companion.flightlog.schemas import schema_for
+from tests.support.processes import BIN, REPO, stop_session
 
-from .stack import BIN, REPO, LossyRelay, Stack, stop
+from .stack import LossyRelay, Stack
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
@@ -194,7 +195,7 @@ def test_stale_arms_fail_safe(tmp_path: Path) -> None:
         while time.monotonic() < deadline and not _in_phase(log_path, "execute"):
             time.sleep(0.2)
         assert _in_phase(log_path, "execute"), "the mission never reached execute"
-        stop(stack.arms, 9)
+        stop_session(stack.arms, 9)
         out, err = comp.communicate(timeout=240)
         assert comp.returncode == 1, out + err
         assert "Traceback" not in err

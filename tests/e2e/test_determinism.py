@@ -18,7 +18,7 @@ import orjson
 import pytest
 from mcap.reader import make_reader
 
-from tests.e2e.stack import BIN, REPO
+from tests.support.processes import BIN, REPO
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 

@@ -21,8 +21,9 @@ import pytest
 
 from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
 from companion.flightlog import read_log
-from tests.e2e.stack import BIN, REPO, Stack
+from tests.e2e.stack import Stack
 from tests.e2e.test_companion_e2e import _in_phase
+from tests.support.processes import BIN, REPO
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 

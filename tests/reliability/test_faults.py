@@ -41,8 +41,10 @@ from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session
 from aerial_interfaces.px4_modes import mode_name
 from companion.events import EventCode
 from companion.flightlog import read_log
-from tests.e2e.stack import REPO, LossyRelay, Stack, free_port
+from tests.e2e.stack import LossyRelay, Stack
 from tests.e2e.test_companion_e2e import _in_phase, assert_landed_disarmed, codes, events, phases
+from tests.support.ports import free_port
+from tests.support.processes import REPO
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 

@@ -1,6 +1,6 @@
 """MAVLink fuzzing of the companion's link (issue 7, "Bad input"): 10,000 frames over real UDP into
 a :class:`companion.link.VehicleLink` that a small PX4-like pymavlink peer
-(:class:`companion.link.peer.MiniPx4`) is talking to, from the peer's own socket:
+(:class:`tests.support.mini_px4.MiniPx4`) is talking to, from the peer's own socket:
 
 * 2,500 datagrams of random bytes;
 * 2,500 frames with valid MAVLink 2 framing (CRC right) and random payloads: known message ids
@@ -34,8 +34,8 @@ from aerial_interfaces.bus import Clock
 from companion.estimation import MocapSample, StateEstimator, attach_to_link
 from companion.link import VehicleLink
 from companion.link._mav import mavlink
-from companion.link.peer import MiniPx4
-from tests.reliability import free_port
+from tests.support.mini_px4 import MiniPx4
+from tests.support.ports import free_port
 
 N_PER_KIND = 2500
 SEED = 20261213

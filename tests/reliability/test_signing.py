@@ -34,8 +34,9 @@ from pymavlink.dialects.v20 import common as M
 
 from aerial_interfaces.signing_key import ENV_VAR, SigningKeyError, load_signing_key
 from companion.link import LinkTimeout, SigningConfig, VehicleLink
-from companion.link.peer import MiniPx4
-from tests.vehicle_sim.conftest import MavClient, SimLauncher, SimProcess, free_udp_port
+from tests.support.mini_px4 import MiniPx4
+from tests.support.ports import free_udp_port
+from tests.vehicle_sim.conftest import MavClient, SimLauncher, SimProcess
 from vehicle_sim.mavlink_frames import iter_candidate_frames
 from vehicle_sim.mavlink_signing import NEW_STREAM_WINDOW, SigningGate, signing_timestamp
 

@@ -26,7 +26,9 @@ import pytest
 from aerial_interfaces.arm_protocol import decode_state
 from aerial_interfaces.bus import Keys, decode_json_object, open_session
 from companion.arm_client import ArmClient
-from tests.reliability import Proc, free_port, unique_namespace
+from tests.reliability import unique_namespace
+from tests.support.ports import free_port
+from tests.support.processes import Proc
 
 
 def _wait(predicate: Callable[[], bool], timeout_s: float, what: str, period_s: float = 0.005) -> float:

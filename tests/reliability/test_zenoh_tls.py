@@ -30,7 +30,9 @@ import pytest
 
 from aerial_interfaces.bus import Keys, open_session
 from companion.arm_client import ArmClient
-from tests.reliability import Proc, free_port, unique_namespace
+from tests.reliability import unique_namespace
+from tests.support.ports import free_port
+from tests.support.processes import Proc
 
 
 def _openssl(*args: str, cwd: Path) -> None:

@@ -22,19 +22,10 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import common as mavlink  # noqa: E402
 
+from tests.support.ports import free_tcp_port, free_udp_port  # noqa: E402
+from tests.support.processes import stop_process  # noqa: E402
+
 REPO = Path(__file__).resolve().parents[2]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def free_tcp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _sim_command() -> list[str]:
@@ -63,14 +54,10 @@ class SimProcess:
             return ""
 
     def stop(self, sig: int = signal.SIGTERM, timeout_s: float = 10.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(timeout=5)
-        return self.proc.returncode
+        """:func:`~tests.support.processes.stop_process` on it; its exit code."""
+        rc = stop_process(self.proc, sig, timeout_s)
+        assert rc is not None
+        return rc
 
 
 class SimLauncher:

@@ -6,6 +6,11 @@ COMMAND_ACK, PARAM_SET/PARAM_VALUE, OFFBOARD refused without fresh setpoints and
 COM_OF_LOSS_T without them, STATUSTEXT on refusals) and can be told to misbehave in ways a real
 vehicle does: drop the first N commands, answer with a given MAV_RESULT, go silent, send garbage.
 Every message it receives is recorded, so tests can check what went out on the wire.
+
+A test fake, so it lives with the tests (it was ``companion.link.peer``, inside the installed
+package, which nothing there used). PX4 behaviour it imitates: ``COM_OF_LOSS_T`` and the
+OFFBOARD entry check (PX4 ``src/modules/commander/Commander.cpp``), the 21196 force-disarm magic
+number of MAV_CMD_COMPONENT_ARM_DISARM, ``MIS_TAKEOFF_ALT`` (``src/modules/navigator/``).
 """
 
 from __future__ import annotations
