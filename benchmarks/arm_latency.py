@@ -17,7 +17,6 @@ import argparse
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -29,16 +28,11 @@ import numpy as np
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state
 from aerial_interfaces.bus import Keys, open_session
 from companion.arm_client import ArmClient
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from companion.control.procs import free_port
 
 
 def measure(samples: int, rate_hz: float, seed: int) -> dict[str, float]:
-    port = _free_port()
+    port = free_port()
     ns = f"bench{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{port}"
     proc = subprocess.Popen(

@@ -23,7 +23,6 @@ import json
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -32,16 +31,12 @@ import uuid
 
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state
 from aerial_interfaces.bus import ARM_SIDES, Keys, encode_json, open_session
+from companion.control.procs import free_port
 
 CLOCK_PERIOD_S = 0.01
 """Sim time between clock samples and between the commands of one arm [s] (100 Hz)."""
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _cpu_s(pid: int) -> float:
@@ -52,7 +47,7 @@ def _cpu_s(pid: int) -> float:
 
 
 def measure(speed: float, sim_s: float, warmup_sim_s: float = 2.0) -> dict[str, float]:
-    port = _free_port()
+    port = free_port()
     ns = f"bench{uuid.uuid4().hex[:8]}"
     endpoint = f"tcp/127.0.0.1:{port}"
     keys = Keys(ns)

@@ -39,6 +39,7 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from aerial_interfaces.arm_protocol import COUNTER_NAMES, ArmState, ArmStatus  # noqa: E402
 from aerial_interfaces.bus import Keys, open_session  # noqa: E402
+from companion.control.procs import free_port  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 POS_MASK = 0x9F8  # position + yaw (MAVSDK / MAVROS)
@@ -46,11 +47,6 @@ OFFBOARD = 0x60000
 LOITER = 0x3040000
 _TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 
-
-def _free_port(kind: int) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _cpu_s(pid: int) -> float:
@@ -127,10 +123,10 @@ def _arm_state(side: str, seq: int, stamp_s: float) -> bytes:
 
 def run_once(speed: float, warmup_s: float, sim_s: float, log_dir: Path,
              sim_pythonpath: str | None = None, sim_args: tuple[str, ...] = ()) -> dict:
-    api_local, api_remote = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
-    gcs_local, gcs_remote = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_DGRAM)
+    api_local, api_remote = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
+    gcs_local, gcs_remote = free_port(socket.SOCK_DGRAM), free_port(socket.SOCK_DGRAM)
     namespace = f"cpu{uuid.uuid4().hex[:8]}"
-    endpoint = f"tcp/127.0.0.1:{_free_port(socket.SOCK_STREAM)}"
+    endpoint = f"tcp/127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     clients = _Clients(api_remote, gcs_remote)
     args = [*_sim_command(), "--speed", str(speed), "--namespace", namespace,
             "--zenoh-listen", endpoint, "--api-local-port", str(api_local),

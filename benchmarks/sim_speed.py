@@ -32,6 +32,7 @@ import time
 
 import numpy as np
 
+from companion.control.procs import free_port
 from vehicle_sim.clock import Pacer
 from vehicle_sim.mavlink_server import default_links
 from vehicle_sim.server import ServerConfig, SimServer
@@ -44,11 +45,6 @@ def _client_socket() -> socket.socket:
     s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
     return s
 
-
-def _free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _drain(socks: list[socket.socket]) -> tuple[int, int]:
@@ -66,8 +62,8 @@ def _drain(socks: list[socket.socket]) -> tuple[int, int]:
 
 def _make_server(speed: float | None, zenoh: bool, clients: list[socket.socket]) -> SimServer:
     links = tuple(default_links(
-        api_local_port=_free_udp_port(), api_remote_port=clients[0].getsockname()[1],
-        gcs_local_port=_free_udp_port(), gcs_remote_port=clients[1].getsockname()[1],
+        api_local_port=free_port(socket.SOCK_DGRAM), api_remote_port=clients[0].getsockname()[1],
+        gcs_local_port=free_port(socket.SOCK_DGRAM), gcs_remote_port=clients[1].getsockname()[1],
     ))
     cfg = ServerConfig(
         speed=speed, seed=1, links=links, zenoh_enabled=zenoh,
