@@ -21,6 +21,7 @@ demo: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check aerial_interfaces companion vehicle_sim arms tests benchmarks
+	$(BIN)/python -m mypy companion/tpik
 	$(BIN)/python -m pytest -n 2 --dist loadgroup
 
 bench: $(STAMP)

@@ -73,4 +73,5 @@ class LinearSetTask(SetBasedTask):
 def random_unit_rows(rng: np.random.Generator, m: int, n: int) -> NDArray[np.float64]:
     """m random rows of unit norm (seeded generator)."""
     a = rng.standard_normal((m, n))
-    return a / np.linalg.norm(a, axis=1, keepdims=True)
+    rows: NDArray[np.float64] = a / np.linalg.norm(a, axis=1, keepdims=True)
+    return rows

@@ -27,7 +27,7 @@ origin, rows 3-5 the angular velocity of the frame, in the frame they are expres
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -261,7 +261,7 @@ class RobotConfiguration:
         """
         arm = self._frame_arm[slot]
         if arm is None:
-            self.frame_arm(slot)  # raises with the message
+            arm = self.frame_arm(slot)  # raises with the message
         return self._v_pos[slot], self._v_jac[slot][:, arm.columns]
 
     def vehicle_point(self, slot: int) -> tuple[tuple[float, float, float], NDArray[np.float64]]:
@@ -556,7 +556,7 @@ class _Lazy:
 
     __slots__ = ("_get",)
 
-    def __init__(self, getter) -> None:  # noqa: ANN001
+    def __init__(self, getter: Callable[[int], NDArray[np.float64]]) -> None:
         self._get = getter
 
     def __getitem__(self, slot: int) -> NDArray[np.float64]:

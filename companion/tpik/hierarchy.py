@@ -260,7 +260,7 @@ class Hierarchy:
         for cls, idx in groups.items():
             if len(idx) < 2:
                 continue
-            batch = cls._batch([self.tasks[i] for i in idx])
+            batch = getattr(cls, "_batch")([self.tasks[i] for i in idx])  # noqa: B009
             if batch is None:
                 continue
             self._batches.append(batch)

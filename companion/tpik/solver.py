@@ -79,10 +79,11 @@ def solve_mode(problem: Problem, active: NDArray[np.bool_]) -> NDArray[np.float6
     Compiled kernel (``_kernels.solve_mode_kernel``) of :func:`solve_mode_numpy`.
     """
     h = problem.hierarchy
-    return solve_mode_kernel(
+    zeta_c: NDArray[np.float64] = solve_mode_kernel(
         problem.jt, problem.rhs, h._eq_start, h._eq_stop, h._set_row64, h._set_level64,
         np.asarray(active, dtype=np.bool_), h._w_isqrt, h.damping_threshold, h.damping, h.rank_tol,
     )
+    return zeta_c
 
 
 class Solver:

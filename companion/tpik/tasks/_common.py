@@ -8,6 +8,7 @@ the next ``evaluate`` of the same task: copy what you keep across steps.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -107,7 +108,7 @@ def quaternion_wxyz(rotation: NDArray[np.float64]) -> tuple[float, float, float,
 
 
 def quaternion_error(
-    desired: tuple[float, float, float, float] | NDArray[np.float64],
+    desired: Sequence[float] | NDArray[np.float64],
     actual: tuple[float, float, float, float],
 ) -> tuple[float, float, float, float]:
     """Quaternion error Q_d * Q^-1 = (eta_e, eps_e), sign chosen so that eta_e >= 0 (eq. 27-31).

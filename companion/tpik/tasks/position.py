@@ -55,7 +55,7 @@ class PositionTask(ReferencedTask):
         self.expressed_in = expressed_in
         self._slot = slot
         self._world = expressed_in == "world"
-        if not self._world:
+        if arm is not None and not self._world:  # (arm_base without an arm was rejected above)
             p_b, r_b = config.rigid_frame_in_vehicle(arm.base_frame)
             self._p_b = p_b
             self._r_bt = r_b.T.copy()
