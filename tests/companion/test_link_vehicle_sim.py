@@ -19,6 +19,7 @@ from companion.estimation import StateEstimator, attach_to_link
 from companion.link import CommandTemporarilyRejected, LinkState, VehicleLink
 from companion.mocap_client import MocapClient
 from tests.support.ports import free_tcp_port, free_udp_port
+from tests.support.processes import stop_process
 
 pytestmark = pytest.mark.slow
 SPEED = 2.0
@@ -47,14 +48,7 @@ def sim(tmp_path: Path):
     try:
         yield proc, api_remote, ns, endpoint, log_path
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGCONT)
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=5)
+        stop_process(proc, resume=True)
 
 
 def test_flight_against_vehicle_sim(sim):

@@ -36,6 +36,7 @@ from aerial_interfaces.signing_key import ENV_VAR, SigningKeyError, load_signing
 from companion.link import LinkTimeout, SigningConfig, VehicleLink
 from tests.support.mini_px4 import MiniPx4
 from tests.support.ports import free_udp_port
+from tests.support.processes import stop_process
 from tests.vehicle_sim.conftest import MavClient, SimLauncher, SimProcess
 from vehicle_sim.mavlink_frames import iter_candidate_frames
 from vehicle_sim.mavlink_signing import NEW_STREAM_WINDOW, SigningGate, signing_timestamp
@@ -438,13 +439,7 @@ def test_companion_sim_passes_the_key_through_the_environment(tmp_path):
                 continue
             assert key.hex().encode() not in cmd.lower() and key not in cmd, pid
     finally:
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(timeout=10)
+        stop_process(proc, signal.SIGINT, timeout_s=30)
         for pid in children:
             try:
                 os.kill(pid, signal.SIGKILL)

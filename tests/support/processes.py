@@ -34,12 +34,16 @@ KILL_REAP_S = 5.0  # a SIGKILLed process is reaped within this (it cannot refuse
 
 
 def stop_process(proc: subprocess.Popen | None, sig: int = signal.SIGTERM,
-                 timeout_s: float = 10.0) -> int | None:
+                 timeout_s: float = 10.0, *, resume: bool = False) -> int | None:
     """Stop ``proc`` unless it has exited: ``sig``, up to ``timeout_s`` for it to exit, then
-    SIGKILL. Returns its exit code (negative: the signal that ended it; None without a process)."""
+    SIGKILL. ``resume``: SIGCONT first (a test may have SIGSTOPped it; a stopped process acts on
+    no signal but SIGKILL). Returns its exit code (negative: the signal that ended it; None
+    without a process)."""
     if proc is None:
         return None
     if proc.poll() is None:
+        if resume:
+            proc.send_signal(signal.SIGCONT)
         proc.send_signal(sig)
         try:
             proc.wait(timeout=timeout_s)
@@ -118,8 +122,7 @@ def start_logged(argv: list[str], log: Path) -> subprocess.Popen[bytes]:
 
 def stop_session(proc: subprocess.Popen[bytes] | None, sig: int = signal.SIGTERM) -> None:
     """Stop a process of :func:`start_logged`: SIGCONT to its whole process group first (a fault
-    test may have stopped it; a stopped process acts on no signal but SIGKILL), then
-    :func:`stop_process`."""
+    test may have stopped it), then :func:`stop_process`."""
     if proc is None or proc.poll() is not None:
         return
     try:
