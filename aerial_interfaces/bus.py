@@ -299,19 +299,43 @@ def _decode_refused_json(data: bytes, key: str) -> Any:
                                f"({len(literal)} characters)", DropReason.HUGE_NUMBER)
         return value
 
+    non_finite: list[str] = []
+
     def parse_constant(name: str) -> float:
-        raise PayloadError(f"{key}: payload has a non-finite number literal ({name}): JSON has none",
-                           DropReason.NON_FINITE)
+        non_finite.append(name)
+        return float(name)
 
     try:
-        return json.loads(text, parse_int=parse_int, parse_float=parse_float,
-                          parse_constant=parse_constant)
+        obj = json.loads(text, parse_int=parse_int, parse_float=parse_float,
+                         parse_constant=parse_constant)
     except RecursionError:
         raise PayloadError(
             f"{key}: payload is nested too deeply (arrays/objects beyond the parser's "
             "recursion limit)", DropReason.TOO_DEEP) from None
     except json.JSONDecodeError as exc:
         raise PayloadError(f"{key}: payload is not JSON ({exc})", DropReason.NOT_JSON) from exc
+    if non_finite:
+        path, value = _first_non_finite(obj)
+        where = f"field {path}" if path else "payload"
+        raise PayloadError(f"{key}: {where} must be finite, got {value!r} (a {non_finite[0]} literal: "
+                           "JSON has none)", DropReason.NON_FINITE)
+    return obj
+
+
+def _first_non_finite(obj: Any) -> tuple[str, float]:
+    """Where the first NaN or infinity of a parsed payload is, in document order, as the field
+    readers name it (``'velocity'[1]``, ``'status'.'command_age_s'``), and its value."""
+    stack: list[tuple[str, Any]] = [("", obj)]
+    while stack:
+        path, value = stack.pop()
+        if isinstance(value, float) and not math.isfinite(value):
+            return path, value
+        if isinstance(value, dict):
+            sep = "." if path else ""
+            stack.extend(reversed([(f"{path}{sep}{k!r}", v) for k, v in value.items()]))
+        elif isinstance(value, list):
+            stack.extend(reversed([(f"{path}[{i}]", v) for i, v in enumerate(value)]))
+    raise AssertionError("a non-finite literal was parsed but not found")  # pragma: no cover
 
 
 def decode_json_object(

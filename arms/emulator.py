@@ -14,7 +14,13 @@ What it does, per arm (keys from :class:`aerial_interfaces.bus.Keys`):
 * publishes ``{ns}/arms/{side}/state`` at ``rate_hz`` on the emulator's clock: the simulator's
   ``{ns}/clock`` when it is published (the model is stepped on sim time, so it keeps up at any
   ``--speed``), else the host's monotonic clock;
-* answers the ``{ns}/arms/info`` queryable with joint names, limits, servo parameters, faults.
+* answers the ``{ns}/arms/info`` queryable with joint names, limits, servo parameters, faults;
+* hostile or malformed input on its intakes (``arm_command``: ``{ns}/arms/*/command``,
+  ``clock``: ``{ns}/clock``) is dropped and counted per intake per
+  :class:`aerial_interfaces.bus.DropReason`, judged as it arrives (a command is still handed to
+  the servos, which drop it at delivery and count it in ``status.counters`` as before): in
+  ``stats()["intake_drops"]`` (the exit ``stats`` line) and on the queryable
+  ``{ns}/stats/arms-emulator/intake_drops``.
 
 Faults (seeded with ``seed``): stuck joints (from ``stuck_after_s`` on), a fraction of command and
 state messages dropped in transport, added command latency.
@@ -72,8 +78,10 @@ from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_NAMESPACE,
     Clock,
+    IntakeDrops,
     Keys,
     PayloadError,
+    declare_intake_drops_queryable,
     decode_json_object,
     validate_namespace,
 )
@@ -230,9 +238,12 @@ class _Arm:
 class ArmEmulator:
     """Both arms on one Zenoh session. ``run()`` blocks until ``stop()``; thread-safe."""
 
-    def __init__(self, session: zenoh.Session, config: EmulatorConfig) -> None:
+    def __init__(self, session: zenoh.Session, config: EmulatorConfig,
+                 drops: IntakeDrops | None = None) -> None:
         self.config = config
         self.keys = Keys(config.namespace)
+        #: payloads dropped per intake ("arm_command", "clock") per DropReason
+        self.drops = IntakeDrops() if drops is None else drops
         self._session = session
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
@@ -281,6 +292,7 @@ class ArmEmulator:
         ]
         self._subscribers.append(session.declare_subscriber(self.keys.clock, self._on_clock))
         self._queryable = session.declare_queryable(self.keys.arms_info, self._on_info_query)
+        self._drops_queryable = declare_intake_drops_queryable(session, self.keys, ARMS_EMULATOR_PEER, self.drops)
         # BLOCK, not Zenoh's default DROP: a lockstep ack or state dropped under a burst would hold
         # the simulator until its peer timeout (seen: 10 s stalls at --speed max)
         self._ack_pub = session.declare_publisher(self.keys.clock_ack(ARMS_EMULATOR_PEER), express=True,
@@ -295,10 +307,15 @@ class ArmEmulator:
         arm_by_key = {self.keys.arm_command(side): arm for side, arm in self._arms.items()}
 
         def on_command(sample: zenoh.Sample) -> None:
-            arm = arm_by_key.get(str(sample.key_expr))
+            key = str(sample.key_expr)
+            arm = arm_by_key.get(key)
             if arm is None:
                 return  # {ns}/arms/SIDE/command for a side that does not exist
             payload = sample.payload.to_bytes()
+            try:  # judged on arrival for the intake counters; the servos judge it again at delivery
+                decode_command(payload, key)
+            except CommandRejected as exc:
+                self.drops.drop("arm_command", exc)
             with self._lock:
                 if self._lockstep or (self.config.lockstep and not self._clock.is_sim):
                     # the loop takes it at the tick that announces it (with --lockstep, also one
@@ -322,8 +339,9 @@ class ArmEmulator:
                 if b"lockstep" in payload:
                     tick = decode_clock_tick(decode_json_object(payload, self.keys.clock), self.keys.clock)
                 self._clock.on_clock_sample(payload, self.keys.clock)
-            except PayloadError:
+            except PayloadError as exc:
                 self.clock_errors += 1
+                self.drops.drop("clock", exc)
                 return
             if tick is not None:
                 self._lockstep = True
@@ -713,10 +731,12 @@ class ArmEmulator:
             with self._lock:
                 self.ack_errors += 1
 
-    def stats(self) -> dict[str, int | float]:
-        """The emulator's own counters (the servos' are in each state's ``status.counters``)."""
+    def stats(self) -> dict[str, Any]:
+        """The emulator's own counters (the servos' are in each state's ``status.counters``);
+        ``intake_drops``: ``{intake: {reason: count}}`` (see :class:`aerial_interfaces.bus.IntakeDrops`)."""
         with self._lock:
             return {
+                "intake_drops": self.drops.snapshot(),
                 "clock_errors": self.clock_errors,
                 "overruns": self.overruns,
                 "reply_errors": self.reply_errors,
@@ -804,6 +824,7 @@ class ArmEmulator:
         for sub in self._subscribers:
             sub.undeclare()
         self._queryable.undeclare()
+        self._drops_queryable.undeclare()
         for pub in [*self._publishers.values(), self._ack_pub]:
             pub.undeclare()
         self._token.undeclare()

@@ -10,7 +10,9 @@
   without closing in by ``progress_rad`` meanwhile, while commands are being sent (a stuck or
   overloaded servo; a servo still travelling towards a far step is not diverging);
 * the latest joint positions [rad] and velocities [rad/s], read thread-safely;
-* how many state payloads were malformed (dropped; the message of the last one is kept).
+* how many state payloads were malformed (dropped; the message of the last one is kept), and
+  per :class:`aerial_interfaces.bus.DropReason` in the process's intake counters (``drops``:
+  intakes ``arm_state``, ``arm_info``, and ``clock`` when the client feeds its own clock).
 
 Times are on the given :class:`aerial_interfaces.bus.Clock` (sim time when the simulator publishes one), so
 the 200 ms mean 200 ms of sim time at any ``--speed``.
@@ -41,7 +43,9 @@ from aerial_interfaces.arm_protocol import (
 from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_NAMESPACE,
+    PROCESS_INTAKE_DROPS,
     Clock,
+    IntakeDrops,
     Keys,
     PayloadError,
     encode_json,
@@ -98,7 +102,9 @@ class ArmClient:
     """Publish joint references and watch the joint states of both arms over one Zenoh session.
 
     ``clock``: the companion's clock; if None, the client makes one and subscribes it to
-    ``{ns}/clock`` itself. All public methods are thread-safe.
+    ``{ns}/clock`` itself. ``drops``: where dropped payloads are counted (the process's
+    :data:`aerial_interfaces.bus.PROCESS_INTAKE_DROPS` by default). All public methods are
+    thread-safe.
     """
 
     def __init__(
@@ -112,7 +118,9 @@ class ArmClient:
         divergence_time_s: float = 0.2,
         progress_rad: float = 0.02,
         pumped: bool = False,
+        drops: IntakeDrops | None = None,
     ) -> None:
+        self.drops = PROCESS_INTAKE_DROPS if drops is None else drops
         for name, value in (
             ("stale_timeout_s", stale_timeout_s),
             ("divergence_threshold_rad", divergence_threshold_rad),
@@ -197,8 +205,8 @@ class ArmClient:
         try:
             with self._lock:
                 self.clock.on_clock_sample(sample.payload.to_bytes(), self.keys.clock)
-        except PayloadError:
-            pass
+        except PayloadError as exc:
+            self.drops.drop("clock", exc)
 
     def _states_callback(self):
         by_key = {self.keys.arm_state(side): self._state_callback(side) for side in ARM_SIDES}
@@ -217,6 +225,7 @@ class ArmClient:
             try:
                 state = decode_state(sample.payload.to_bytes(), key)
             except PayloadError as exc:
+                self.drops.drop("arm_state", exc)
                 if self.pumped:
                     with self._arrived:
                         self._queue.append((side, exc))
@@ -365,7 +374,11 @@ class ArmClient:
             remaining = deadline - time.monotonic()
             for reply in self._session.get(self.keys.arms_info, timeout=max(0.05, min(remaining, 1.0))):
                 if reply.ok is not None:
-                    return decode_info(reply.ok.payload.to_bytes(), self.keys.arms_info)
+                    try:
+                        return decode_info(reply.ok.payload.to_bytes(), self.keys.arms_info)
+                    except PayloadError as exc:
+                        self.drops.drop("arm_info", exc)
+                        raise
             if time.monotonic() >= deadline:
                 break
             time.sleep(0.05)

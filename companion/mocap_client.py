@@ -4,7 +4,9 @@
 ``position_ned``, ``quaternion_wxyz``) on a session opened with :func:`aerial_interfaces.bus.open_session`,
 stamps each sample's arrival on the companion's :class:`aerial_interfaces.bus.Clock`, and hands it to
 :meth:`companion.estimation.StateEstimator.add_mocap_payload`, which validates it. Malformed
-payloads are counted here (and in the estimator's stats), never raised on Zenoh's thread.
+payloads are counted here (and in the estimator's stats), never raised on Zenoh's thread, and
+per :class:`aerial_interfaces.bus.DropReason` in the process's intake counters (``drops``:
+intakes ``mocap_pose``, and ``clock`` with ``feed_clock``).
 
 With ``feed_clock=True`` the client also subscribes the clock to ``{ns}/clock`` (leave it False
 when another part of the companion already does).
@@ -20,7 +22,15 @@ from typing import Any
 
 import zenoh
 
-from aerial_interfaces.bus import DEFAULT_NAMESPACE, Clock, Keys, PayloadError, validate_namespace
+from aerial_interfaces.bus import (
+    DEFAULT_NAMESPACE,
+    PROCESS_INTAKE_DROPS,
+    Clock,
+    IntakeDrops,
+    Keys,
+    PayloadError,
+    validate_namespace,
+)
 from companion.estimation import MocapSample, StateEstimator, parse_mocap_payload
 
 __all__ = ["MocapClient"]
@@ -40,8 +50,10 @@ class MocapClient:
         on_sample: Callable[[int, float, float], None] | None = None,
         on_processed: Callable[[float], None] | None = None,
         pumped: bool = False,
+        drops: IntakeDrops | None = None,
     ) -> None:
         self.keys = Keys(validate_namespace(namespace))
+        self.drops = PROCESS_INTAKE_DROPS if drops is None else drops
         self.estimator = estimator
         self.clock = clock
         self._lock = threading.Lock()
@@ -117,6 +129,7 @@ class MocapClient:
             try:
                 parsed = parse_mocap_payload(payload, self.keys.mocap_pose)
             except PayloadError as exc:
+                self.drops.drop("mocap_pose", exc)
                 with self._lock:
                     self.received += 1
                     self.malformed += 1
@@ -143,8 +156,8 @@ class MocapClient:
     def _on_clock(self, sample: zenoh.Sample) -> None:
         try:
             self.clock.on_clock_sample(sample.payload.to_bytes(), self.keys.clock)
-        except PayloadError:
-            pass
+        except PayloadError as exc:
+            self.drops.drop("clock", exc)
 
     def close(self) -> None:
         for sub in self._subs:

@@ -103,17 +103,18 @@ def test_empty_payload_is_refused() -> None:
 @pytest.mark.parametrize("literal", [b"NaN", b"Infinity", b"-Infinity"])
 def test_bare_nan_and_infinity_are_refused(literal: bytes) -> None:
     assert _refused(literal, "non_finite").endswith(
-        f"payload has a non-finite number literal ({literal.decode()}): JSON has none")
+        f"payload must be finite, got {float(literal)!r} (a {literal.decode()} literal: JSON has none)")
 
 
 @pytest.mark.parametrize("literal", [b"NaN", b"Infinity", b"-Infinity"])
 def test_nan_and_infinity_anywhere_are_non_finite(literal: bytes) -> None:
     # JSON has no such literal and no process sends one: refused before any field is read, in a
-    # field the decoder reads or one it ignores
-    for payload in (b'{"seq": 1, "stamp": 0, "position": [0, ' + literal + b", 0, 0]}",
-                    b'{"seq": 1, "stamp": ' + literal + b', "position": [0, 0, 0, 0]}',
-                    b'{"seq": 1, "stamp": 0, "position": [0, 0, 0, 0], "x": [' + literal + b"]}"):
-        assert "non-finite number literal" in _refused(payload, "non_finite")
+    # field the decoder reads or one it ignores; the message names the first one
+    for payload, field in ((b'{"seq": 1, "stamp": 0, "position": [0, ' + literal + b", 0, 0]}", "'position'[1]"),
+                           (b'{"seq": 1, "stamp": ' + literal + b', "position": [0, 0, 0, 0]}', "'stamp'"),
+                           (b'{"seq": 1, "stamp": 0, "position": [0, 0, 0, 0], "x": [{"y": ' + literal
+                            + b'}], "z": NaN}', "'x'[0].'y'")):
+        assert f"field {field} must be finite, got {float(literal)!r}" in _refused(payload, "non_finite")
         with pytest.raises(CommandRejected) as info:
             decode_command(payload, "cmd")
         assert info.value.reason == "non_finite" and info.value.drop_reason == "non_finite"
@@ -245,7 +246,8 @@ def _dict_or_payload_error(payload) -> None:
     try:
         obj = decode_json_object(payload, "k")
     except PayloadError as exc:
-        assert str(exc).startswith("k: payload ")
+        # a payload fault, or (a NaN or Infinity literal) the first non-finite field named
+        assert str(exc).startswith("k: payload ") or exc.drop_reason == "non_finite", str(exc)
         assert exc.drop_reason in DROP_REASONS
     else:
         assert isinstance(obj, dict)

@@ -35,6 +35,13 @@ its GIL hand-over cost more CPU than the decoding), and a state still acts from 
 after it arrives, as with a callback. :class:`SimServer` is usable in-process (the benchmark does
 so) and is what the ``vehicle-sim`` command runs.
 
+Hostile or malformed Zenoh input (an arm state, a lockstep ack) is dropped and counted per intake
+(``arm_state``, ``clock_ack``) per :class:`aerial_interfaces.bus.DropReason`, never fatal: in
+:meth:`SimServer.stats` (``intake_drops.{intake}.{reason}``, the SIGUSR1 ``stats`` line) and on
+the queryable ``{ns}/stats/vehicle-sim/intake_drops``. An arm state is judged as the loop drains
+it; a state Zenoh's ring channel overwrote before that (more than :data:`ARM_STATE_QUEUE` per
+side between two steps) is never judged, so never counted.
+
 Lockstep (``ServerConfig.lockstep``, the turn-based protocol of :mod:`aerial_interfaces.lockstep`): the loop
 goes tick by tick, ``clock_period_s`` (10 ms) each, tick k at exactly ``k * period``
 (:func:`vehicle_sim.clock.tick_time`); tick 0 is published before any physics step. At tick t:
@@ -65,7 +72,6 @@ never acks (MAVSDK, QGroundControl) sees the simulation run at ``speed``.
 
 from __future__ import annotations
 
-import json
 import math
 import re
 import select
@@ -83,7 +89,10 @@ from aerial_interfaces.bus import (
     ARM_SIDES,
     DEFAULT_ARMS_ENDPOINT,
     DEFAULT_NAMESPACE,
+    IntakeDrops,
     Keys,
+    declare_intake_drops_queryable,
+    decode_json_object,
     encode_json,
     open_session,
     validate_namespace,
@@ -104,6 +113,8 @@ from vehicle_sim.mavlink_server import LinkConfig, MavlinkServer, default_links
 from vehicle_sim.mavlink_signing import SigningGate
 from vehicle_sim.mocap import MocapConfig, MocapEmulator
 
+#: The simulator's name on ``{ns}/stats/{process}/intake_drops``.
+SIM_PROCESS_NAME = "vehicle-sim"
 #: Arm states Zenoh queues per side between two loop steps (the oldest are dropped beyond).
 ARM_STATE_QUEUE = 64
 #: Lockstep: while held for the peers, the clock sample is re-published this often [wall s].
@@ -282,6 +293,9 @@ class SimServer:
             "arm_states_applied": 0, "arm_states_dropped": 0, "clock_published": 0,
             "mocap_published": 0, "zenoh_put_errors": 0,
         }
+        #: Zenoh payloads dropped per intake ("arm_state", "clock_ack") per DropReason: in
+        #: stats() as intake_drops.{intake}.{reason}, and on {ns}/stats/vehicle-sim/intake_drops
+        self.drops = IntakeDrops()
         self.pacer = Pacer(config.speed)
         self.clock = ClockPublisher(config.speed, config.clock_period_s)
         # ---- lockstep (aerial_interfaces.lockstep); the peers are written by Zenoh callback threads
@@ -355,6 +369,8 @@ class SimServer:
             sub = self._session.declare_subscriber(key, zenoh.handlers.RingChannel(ARM_STATE_QUEUE))
             self._subscribers.append(sub)
             self._arm_channels.append((side, key, sub))
+        self._subscribers.append(declare_intake_drops_queryable(
+            self._session, self.keys, SIM_PROCESS_NAME, self.drops))
 
     def _receive_arm_states(self) -> None:
         """Decode every arm state queued by Zenoh since the last step (the latest valid one of
@@ -372,14 +388,15 @@ class SimServer:
     def _accept_arm_payload(self, side: str, key: str, payload: bytes) -> None:
         if self.config.lockstep:  # the newest seq drained, valid or not (the barrier waits for it)
             try:
-                seq = json.loads(payload).get("seq")
-            except Exception:
+                seq = decode_json_object(payload, key).get("seq")
+            except Exception:  # PayloadError (a hostile payload names no seq)
                 seq = None
             if isinstance(seq, int) and not isinstance(seq, bool):
                 self._arm_seq[side] = max(seq, self._arm_seq.get(side, seq))
         try:
             positions = decode_arm_state(payload, key)
-        except Exception:  # PayloadError, or anything else: a bad sample never stops the loop
+        except Exception as exc:  # PayloadError, or anything else: a bad sample never stops the loop
+            self.drops.drop("arm_state", exc)
             with self._arm_lock:
                 self.counters["arm_states_dropped"] += 1
             return
@@ -564,7 +581,8 @@ class SimServer:
         peer = str(sample.key_expr).rsplit("/", 1)[-1]
         try:
             ack = decode_turn_ack(sample.payload.to_bytes(), str(sample.key_expr))
-        except Exception:  # PayloadError, or anything else: never kill Zenoh's thread
+        except Exception as exc:  # PayloadError, or anything else: never kill Zenoh's thread
+            self.drops.drop("clock_ack", exc)
             with self._acks_lock:
                 self.lockstep_counters["acks_malformed"] += 1
             return
@@ -733,6 +751,8 @@ class SimServer:
         out["mocap.dropped"] = self.mocap.dropped
         out["mocap.blacked_out"] = self.mocap.blacked_out
         out["pacer.reanchors"] = self.pacer.reanchors
+        for intake, per in self.drops.snapshot().items():
+            out.update({f"intake_drops.{intake}.{reason}": n for reason, n in per.items()})
         sim_t = float(self.vehicle.time_s)
         wall = 0.0
         if self._run_wall0 is not None:

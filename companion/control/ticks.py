@@ -32,7 +32,15 @@ from typing import Any
 
 import zenoh
 
-from aerial_interfaces.bus import Clock, Keys, PayloadError, decode_json_object
+from aerial_interfaces.bus import (
+    PROCESS_INTAKE_DROPS,
+    Clock,
+    IntakeDrops,
+    Keys,
+    PayloadError,
+    declare_intake_drops_queryable,
+    decode_json_object,
+)
 from aerial_interfaces.lockstep import (
     COMPANION_PEER,
     ClockTick,
@@ -111,10 +119,18 @@ class TickClock:
 
 class LockstepTicks:
     """The lockstep clock of ``vehicle-sim --lockstep`` on ``{ns}/clock`` (see the module
-    docstring). Also feeds ``bus_clock`` with every sample."""
+    docstring). Also feeds ``bus_clock`` with every sample.
 
-    def __init__(self, session: zenoh.Session, keys: Keys, bus_clock: Clock, *, peer: str = COMPANION_PEER) -> None:
+    A clock sample that is malformed (the lockstep fields included: it is judged whole before
+    ``bus_clock`` sees it) is dropped, counted in ``malformed`` and in ``drops`` (intake
+    ``clock``; the process's :data:`aerial_interfaces.bus.PROCESS_INTAKE_DROPS` by default). The
+    companion's intake counters, ``drops`` (which its mocap and arm clients count in too), are
+    answered on ``{ns}/stats/{peer}/intake_drops``."""
+
+    def __init__(self, session: zenoh.Session, keys: Keys, bus_clock: Clock, *, peer: str = COMPANION_PEER,
+                 drops: IntakeDrops | None = None) -> None:
         self.keys = keys
+        self.drops = PROCESS_INTAKE_DROPS if drops is None else drops
         self.bus = bus_clock
         self.peer = peer
         self._cv = threading.Condition()
@@ -132,6 +148,7 @@ class LockstepTicks:
         # last: its callback may run at once, on Zenoh's thread, and reads everything above
         # (declared first, a sample in between raised AttributeError: _last_ack)
         self._sub = session.declare_subscriber(keys.clock, self._on_clock)
+        self._drops_queryable = declare_intake_drops_queryable(session, keys, peer, self.drops)
 
     def announce(self) -> None:
         """Declare this peer's liveliness token: the simulator waits for it from now on."""
@@ -141,9 +158,10 @@ class LockstepTicks:
     def _on_clock(self, sample: zenoh.Sample) -> None:
         payload = sample.payload.to_bytes()
         try:
-            self.bus.on_clock_sample(payload, self.keys.clock)
             tick = decode_clock_tick(decode_json_object(payload, self.keys.clock), self.keys.clock)
-        except PayloadError:
+            self.bus.on_clock_sample(payload, self.keys.clock)
+        except PayloadError as exc:
+            self.drops.drop("clock", exc)
             with self._cv:
                 self.malformed += 1
             return
@@ -224,7 +242,7 @@ class LockstepTicks:
             pass
 
     def close(self) -> None:
-        for obj in (self._token, self._sub, self._ack_pub):
+        for obj in (self._token, self._sub, self._drops_queryable, self._ack_pub):
             if obj is not None:
                 try:
                     obj.undeclare()
