@@ -220,9 +220,10 @@ class IntakeDrops:
     """Payloads dropped per intake per reason, for one process (thread-safe).
 
     An *intake* is one subscription (or query) of a process, named without the namespace
-    (``"arm_command"``, ``"clock"``, ``"mocap_pose"``...). :data:`PROCESS_INTAKE_DROPS` is the
-    process's own: every intake counts there unless it is given another. Each process reports
-    its counts: ``arms-emulator`` on its exit ``stats`` line, ``vehicle-sim`` on its SIGUSR1 and
+    (``"arm_command"``, ``"clock"``, ``"mocap_pose"``...). The companion's intakes (its mocap
+    and arm clients, its lockstep ticks) count in :data:`PROCESS_INTAKE_DROPS` unless given
+    another; the arm emulator and the simulator server own one each. Each process reports its
+    counts: ``arms-emulator`` on its exit ``stats`` line, ``vehicle-sim`` on its SIGUSR1 and
     exit ``stats`` lines, and all three on the queryable ``{ns}/stats/{process}/intake_drops``
     (:func:`declare_intake_drops_queryable`).
     """
@@ -253,7 +254,7 @@ class IntakeDrops:
             return sum(sum(per.values()) for per in self._counts.values())
 
 
-#: The intake drop counters of this process (see :class:`IntakeDrops`).
+#: The intake drop counters of this process, the companion's by default (see :class:`IntakeDrops`).
 PROCESS_INTAKE_DROPS = IntakeDrops()
 
 
