@@ -175,13 +175,10 @@ class CommandRejected(PayloadError):
 
 
 def _finite_list(obj: dict[str, Any], name: str, key: str, length: int) -> tuple[float, ...]:
-    if name not in obj:
-        raise CommandRejected("malformed", f"{key}: field {name!r} is missing (a list of {length} numbers)",
-                              DropReason.MISSING_FIELD)
-    value = obj[name]
+    value = obj.get(name)
     if not isinstance(value, list):
         raise CommandRejected("malformed", f"{key}: field {name!r} must be a list of {length} numbers, got {value!r}",
-                              DropReason.WRONG_TYPE)
+                              DropReason.WRONG_TYPE if name in obj else DropReason.MISSING_FIELD)
     for i, v in enumerate(value):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise CommandRejected("malformed", f"{key}: field {name!r}[{i}] must be a number, got {v!r}",

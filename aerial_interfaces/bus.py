@@ -370,11 +370,10 @@ def decode_json_object(
 
 def finite_float(obj: dict[str, Any], field: str, key: str) -> float:
     """Read a finite number field (bool is not a number here)."""
-    if field not in obj:
-        raise PayloadError(f"{key}: field {field!r} is missing", DropReason.MISSING_FIELD)
-    value = obj[field]
+    value = obj.get(field)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise PayloadError(f"{key}: field {field!r} must be a number, got {value!r}", DropReason.WRONG_TYPE)
+        raise PayloadError(f"{key}: field {field!r} must be a number, got {value!r}",
+                           DropReason.WRONG_TYPE if field in obj else DropReason.MISSING_FIELD)
     value = float(value)
     if not math.isfinite(value):
         raise PayloadError(f"{key}: field {field!r} must be finite, got {value!r}", DropReason.NON_FINITE)
@@ -383,12 +382,11 @@ def finite_float(obj: dict[str, Any], field: str, key: str) -> float:
 
 def finite_vector(obj: dict[str, Any], field: str, key: str, length: int) -> list[float]:
     """Read a list of ``length`` finite numbers."""
-    if field not in obj:
-        raise PayloadError(f"{key}: field {field!r} is missing", DropReason.MISSING_FIELD)
-    value = obj[field]
-    if not isinstance(value, list):
+    value = obj.get(field)
+    if not isinstance(value, list) or len(value) != length:
         raise PayloadError(f"{key}: field {field!r} must be a list of {length} numbers, got {value!r}",
-                           DropReason.WRONG_TYPE)
+                           DropReason.MISSING_FIELD if field not in obj
+                           else DropReason.BAD_VALUE if isinstance(value, list) else DropReason.WRONG_TYPE)
     out = []
     for i, v in enumerate(value):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
@@ -398,9 +396,6 @@ def finite_vector(obj: dict[str, Any], field: str, key: str, length: int) -> lis
             raise PayloadError(f"{key}: field {field!r}[{i}] must be a finite number, got {v!r}",
                                DropReason.NON_FINITE)
         out.append(float(v))
-    if len(out) != length:
-        raise PayloadError(f"{key}: field {field!r} must be a list of {length} numbers, got {value!r}",
-                           DropReason.BAD_VALUE)
     return out
 
 
