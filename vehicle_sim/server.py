@@ -108,6 +108,7 @@ from aerial_interfaces.lockstep import (
 )
 from vehicle_sim import mavlink_telemetry as tm
 from vehicle_sim.clock import ClockPublisher, Pacer, tick_time
+from vehicle_sim.errors import VehicleSimError
 from vehicle_sim.mavlink_frames import FrameGate
 from vehicle_sim.mavlink_server import LinkConfig, MavlinkServer, default_links
 from vehicle_sim.mavlink_signing import SigningGate
@@ -155,7 +156,7 @@ def validate_peer_name(name: str) -> str:
     return name
 
 
-class LockstepStartTimeout(RuntimeError):
+class LockstepStartTimeout(VehicleSimError, RuntimeError):
     """Lockstep: a peer the simulator was told to expect (``lockstep_peers``) did not acknowledge
     sim time 0 within ``lockstep_start_timeout_s`` of wall time; :meth:`SimServer.run` raises it
     (the ``vehicle-sim`` command prints it and exits 1)."""

@@ -19,9 +19,8 @@ from vehicle_sim.errors import VehicleSimError
 from vehicle_sim.mocap import MocapConfigError
 from vehicle_sim.params import ParamError, ParamStore
 
-#: Not yet derived, named so the list can only shrink: vehicle_sim/server.py was another
-#: engineer's file when the base was introduced (issue 12); its one exception class is left to them.
-PENDING = {"vehicle_sim.server.LockstepStartTimeout"}
+#: Not yet derived (none left): the list can only shrink.
+PENDING: set[str] = set()
 
 
 def _modules() -> list[str]:
