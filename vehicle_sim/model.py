@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import mujoco
 
+from aerial_interfaces.arm_protocol import HOME_POSITION_RAD
 from aerial_interfaces.description import dual_arm_urdf_path
 
 __all__ = [
@@ -85,16 +86,9 @@ ARM_JOINTS: dict[str, tuple[str, ...]] = {
 
 
 def _arm_home() -> dict[str, tuple[float, ...]]:
-    """Take-off / landing pose: shoulder roll +90 deg (arms sideways, section 6.2).
-
-    Uses the arm emulator's HOME_POSITION_RAD (arms/protocol.py) when it exists.
-    """
-    try:
-        from aerial_interfaces.arm_protocol import HOME_POSITION_RAD  # type: ignore[attr-defined]
-
-        return {side: tuple(float(v) for v in HOME_POSITION_RAD[side]) for side in ARM_JOINTS}
-    except (ImportError, AttributeError, KeyError, TypeError):
-        return {side: (0.0, math.pi / 2, 0.0, 0.0) for side in ARM_JOINTS}
+    """Take-off / landing pose: shoulder roll +90 deg (arms sideways, section 6.2), the arm bus
+    protocol's HOME_POSITION_RAD (aerial_interfaces/arm_protocol.py)."""
+    return {side: tuple(float(v) for v in HOME_POSITION_RAD[side]) for side in ARM_JOINTS}
 
 
 #: Arm joint positions the simulator starts in and holds with no emulator running [rad].

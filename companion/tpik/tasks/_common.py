@@ -12,6 +12,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
 from companion.tpik.configuration import ModelError, RobotConfiguration
@@ -86,21 +87,9 @@ def as_unit_quaternion(task_name: str, field: str, value: ArrayLike) -> NDArray[
 
 
 def quaternion_wxyz(rotation: NDArray[np.float64]) -> tuple[float, float, float, float]:
-    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method, floats)."""
-    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = rotation.tolist()
-    tr = m00 + m11 + m22
-    if tr > 0.0:
-        s = 2.0 * math.sqrt(tr + 1.0)
-        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
-    elif m00 > m11 and m00 > m22:
-        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
-    elif m11 > m22:
-        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
-    else:
-        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    """Unit quaternion (w, x, y, z), w >= 0, of a rotation matrix: Pinocchio's conversion
+    (``pinocchio.Quaternion``), with the sign fixed so the error of eq. 29-30 is continuous."""
+    x, y, z, w = pin.Quaternion(np.ascontiguousarray(rotation, dtype=np.float64)).coeffs().tolist()
     norm = math.sqrt(w * w + x * x + y * y + z * z)
     if w < 0.0:
         norm = -norm
