@@ -46,7 +46,13 @@ from filterpy.kalman import KalmanFilter
 from filterpy.kalman import predict as kf_predict
 from numpy.typing import NDArray
 
-from aerial_interfaces.bus import PayloadError, decode_json_object, finite_float, finite_vector
+from aerial_interfaces.bus import (
+    DropReason,
+    PayloadError,
+    decode_json_object,
+    finite_float,
+    finite_vector,
+)
 from aerial_interfaces.frames import euler_zyx_to_quat, quat_to_euler_zyx, quat_to_matrix
 
 __all__ = [
@@ -180,7 +186,12 @@ def parse_mocap_payload(payload: bytes | bytearray | memoryview, key: str = "moc
     obj = decode_json_object(payload, key)
     seq = obj.get("seq")
     if isinstance(seq, bool) or not isinstance(seq, int) or seq < 0:
-        raise PayloadError(f"{key}: field 'seq' must be a non-negative integer, got {seq!r}")
+        # as aerial_interfaces.arm_protocol judges a seq: absent, another JSON type (a bool is
+        # not an integer here), or an integer out of range
+        reason = (DropReason.MISSING_FIELD if "seq" not in obj
+                  else DropReason.BAD_VALUE if isinstance(seq, int) and not isinstance(seq, bool)
+                  else DropReason.WRONG_TYPE)
+        raise PayloadError(f"{key}: field 'seq' must be a non-negative integer, got {seq!r}", reason)
     stamp = finite_float(obj, "stamp", key)
     pos = finite_vector(obj, "position_ned", key, 3)
     q = finite_vector(obj, "quaternion_wxyz", key, 4)

@@ -131,11 +131,13 @@ def clock_ack_intake() -> Intake:
 
 
 def mocap_intake() -> Intake:
-    # the seq check is the estimator's own (companion/estimation.py): not among the broken fields
+    # seq is judged as the arm protocol judges it (companion/estimation.py parse_mocap_payload):
+    # absent is missing_field, a string, a fraction, a bool or null is wrong_type
     return Intake("mocap_pose", {"seq": 4, "stamp": 0.5, "position_ned": [1.0, -2.0, -3.0],
                                  "quaternion_wxyz": [1.0, 0.0, 0.0, 0.0]},
-                  ("stamp", "position_ned", "quaternion_wxyz"), ("stamp",),
-                  {"stamp": ("0.5", None, [0.5]), "position_ned": ("x", {"a": 1}, [0, "x", 0]),
+                  ("seq", "stamp", "position_ned", "quaternion_wxyz"), ("seq", "stamp"),
+                  {"seq": ("4", 4.5, True, None, [4]), "stamp": ("0.5", None, [0.5]),
+                   "position_ned": ("x", {"a": 1}, [0, "x", 0]),
                    "quaternion_wxyz": ([1, "0", 0, 0], 1.0)})
 
 
