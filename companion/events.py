@@ -81,6 +81,7 @@ class EventCode(StrEnum):
     CLOCK_LOCKSTEP_JOINED = "clock.lockstep_joined"
     MISSION_ABORTED = "mission.aborted"
     MISSION_INPUTS = "mission.inputs"
+    MISSION_INTAKE_DROPS = "mission.intake_drops"
     # the MAVLink link (LinkEvent kinds, companion/link)
     LINK_VEHICLE_FOUND = "link.vehicle_found"
     LINK_LOST = "link.lost"

@@ -44,6 +44,7 @@ the run fails), and OFFBOARD is requested again.
 
 from __future__ import annotations
 
+import json
 import math
 import threading
 import time
@@ -818,6 +819,7 @@ class AerialRunner:
         t_end = self._now() if getattr(self, "clock", None) else 0.0
         if getattr(self, "log", None) is not None:
             self._event(EventCode.MISSION_INPUTS, f"inputs: {self._input_stats()}")
+            self._event(EventCode.MISSION_INTAKE_DROPS, f"intake drops: {self._intake_drops()}")
             self.log.close(success=success, reason=reason, steps=steps, t=t_end)
         self._close()
         rec = self.recorder
@@ -843,6 +845,16 @@ class AerialRunner:
         return (f"lockstep {'on' if self.lockstep else 'off'}; MAVLink frames received {conn.stats().messages_received}, "
                 f"waits for an announced frame expired {conn.sync_grace_expired}; mocap samples {self.mocap.received}, "
                 f"waits expired {self.mocap.pump_waits_expired}; arm-state waits expired {self.arms.pump_waits_expired}")
+
+    def _intake_drops(self) -> str:
+        """The Zenoh payloads the companion's intakes dropped (its lockstep ticks, mocap and arm
+        clients count in one :class:`aerial_interfaces.bus.IntakeDrops`, the one answered on
+        ``{ns}/stats/companion/intake_drops``): ``<total> {intake: {reason: n}}`` as compact JSON,
+        ``0 {}`` when nothing hostile or malformed came (a lockstep flight's log stays the same)."""
+        ticks = getattr(self, "ticks", None)
+        if ticks is None:
+            return "0 {}"
+        return f"{ticks.drops.total()} {json.dumps(ticks.drops.snapshot(), separators=(',', ':'))}"
 
     def _try_land(self) -> None:
         """On the way out (an abort, Ctrl-C in flight): ask for AUTO.LAND and give the answer up
