@@ -35,6 +35,7 @@ import math
 import numpy as np
 
 from aerial_interfaces.frames import matrix_to_quat
+from vehicle_sim import control_kernels as _k
 from vehicle_sim.model import ROTOR_DIRECTIONS_FRD, ROTOR_SPIN
 from vehicle_sim.params import ParamStore
 
@@ -317,7 +318,11 @@ class AttitudeControl:
 
 
 class RateControl:
-    """PX4's body-rate PID with saturation-aware integration (normalized torque out)."""
+    """PX4's body-rate PID with saturation-aware integration (normalized torque out).
+
+    The arithmetic is :func:`vehicle_sim.control_kernels.rate_pid` (numba, bit-identical to the
+    plain-float form); ``rate_int`` is a numpy [3] array the kernel integrates in place.
+    """
 
     _NAMES = (("MC_ROLLRATE_P", "MC_ROLLRATE_I", "MC_ROLLRATE_D", "MC_RR_INT_LIM"),
               ("MC_PITCHRATE_P", "MC_PITCHRATE_I", "MC_PITCHRATE_D", "MC_PR_INT_LIM"),
@@ -326,18 +331,19 @@ class RateControl:
     def __init__(self, params: ParamStore) -> None:
         self.params = params
         self._version = -1
-        self._gains: tuple = ()
-        self.reset()
+        self._gains = np.zeros((3, 4))
+        self.rate_int = np.zeros(3)
 
     def reset(self) -> None:
         """Zero the integrators."""
-        self.rate_int = [0.0, 0.0, 0.0]
+        self.rate_int.fill(0.0)
 
-    def _current_gains(self) -> tuple:
+    def current_gains(self) -> np.ndarray:
+        """[3, 4]: (P, I, D, integrator limit) of roll, pitch, yaw; re-read after a PARAM_SET."""
         p = self.params
         if p.version != self._version:  # re-read after any PARAM_SET (cheap check per call)
             g = p.get
-            self._gains = tuple((g(a), g(b), g(c), g(d)) for a, b, c, d in self._NAMES)
+            self._gains = np.array([[float(g(n)) for n in names] for names in self._NAMES])
             self._version = p.version
         return self._gains
 
@@ -345,22 +351,16 @@ class RateControl:
                sat_pos: tuple, sat_neg: tuple) -> tuple[float, float, float]:
         """Normalized torque (roll, pitch, yaw) FRD; sat_pos/sat_neg: allocator saturation flags
         of the previous step (no further integration into a saturated direction)."""
-        out = [0.0, 0.0, 0.0]
-        ri = self.rate_int
-        for i, (kp, ki, kd, lim) in enumerate(self._current_gains()):
-            e = rate_sp[i] - rate[i]
-            out[i] = kp * e + ri[i] - kd * ang_acc[i]
-            if not landed:
-                if sat_pos[i]:
-                    e = min(e, 0.0)
-                if sat_neg[i]:
-                    e = max(e, 0.0)
-                f = e / math.radians(400.0)
-                f = max(0.0, 1.0 - f * f)
-                v = ri[i] + f * ki * e * dt_s
-                if math.isfinite(v):
-                    ri[i] = min(max(v, -lim), lim)
-        return (out[0], out[1], out[2])
+        sat = 0
+        for i in range(3):
+            if sat_pos[i]:
+                sat |= 1 << i
+            if sat_neg[i]:
+                sat |= 1 << (3 + i)
+        return _k.rate_pid(float(dt_s), float(rate[0]), float(rate[1]), float(rate[2]),
+                           float(rate_sp[0]), float(rate_sp[1]), float(rate_sp[2]),
+                           float(ang_acc[0]), float(ang_acc[1]), float(ang_acc[2]),
+                           bool(landed), self.current_gains(), self.rate_int, sat)
 
 
 class ControlAllocator:
@@ -370,71 +370,43 @@ class ControlAllocator:
     with (x_i, y_i) the unit arm directions (FRD). The columns are orthogonal, so the achieved
     torque is a projection. Saturation as PX4's mixAirmodeDisabled: reduce thrust only, then
     reduce roll, then pitch, then add yaw in the remaining room (15 % headroom), and finally
-    reduce thrust only again.
+    reduce thrust only again. The arithmetic is :func:`vehicle_sim.control_kernels.allocate_hexa`
+    (numba, bit-identical to the plain-float form).
     """
 
     def __init__(self) -> None:
         self.m_roll = tuple(-d[1] for d in ROTOR_DIRECTIONS_FRD)
         self.m_pitch = tuple(d[0] for d in ROTOR_DIRECTIONS_FRD)
         self.m_yaw = tuple(float(s) for s in ROTOR_SPIN)
-        self._nr = sum(v * v for v in self.m_roll)
-        self._np = sum(v * v for v in self.m_pitch)
-        self._ny = sum(v * v for v in self.m_yaw)
-        self.sat_pos = (False, False, False)
-        self.sat_neg = (False, False, False)
-        self.achieved = (0.0, 0.0, 0.0)
+        self.mix = np.array([self.m_roll, self.m_pitch, self.m_yaw], dtype=float)
+        self.mix_norm_sq = np.array([sum(v * v for v in col)
+                                     for col in (self.m_roll, self.m_pitch, self.m_yaw)])
+        #: saturation bits of the last allocation: bit i axis i (roll, pitch, yaw) saturated
+        #: positive, bit 3 + i negative
+        self.sat_bits = 0
+        self.u = np.zeros(6)
+        self._achieved = np.zeros(3)
 
-    @staticmethod
-    def _gain(vec: tuple, u: list, lo: float, hi: float) -> float:
-        k_min = 0.0
-        k_max = 0.0
-        for i in range(6):
-            d = vec[i]
-            if abs(d) < 1e-7:
-                continue
-            if u[i] < lo:
-                k = (lo - u[i]) / d
-                k_min = min(k_min, k)
-                k_max = max(k_max, k)
-            if u[i] > hi:
-                k = (hi - u[i]) / d
-                k_min = min(k_min, k)
-                k_max = max(k_max, k)
-        return k_min + k_max
+    @property
+    def sat_pos(self) -> tuple[bool, bool, bool]:
+        """Per axis (roll, pitch, yaw): the achieved torque fell short of a larger command."""
+        b = self.sat_bits
+        return (bool(b & 1), bool(b & 2), bool(b & 4))
 
-    def _desat(self, u: list, vec: tuple, lo: float, hi: float, increase_only: bool = False
-               ) -> None:
-        k = self._gain(vec, u, lo, hi)
-        if increase_only and k < 0.0:
-            return
-        for i in range(6):
-            u[i] += k * vec[i]
-        k = 0.5 * self._gain(vec, u, lo, hi)
-        for i in range(6):
-            u[i] += k * vec[i]
+    @property
+    def sat_neg(self) -> tuple[bool, bool, bool]:
+        """Per axis: the achieved torque exceeded a smaller (more negative) command."""
+        b = self.sat_bits
+        return (bool(b & 8), bool(b & 16), bool(b & 32))
+
+    @property
+    def achieved(self) -> tuple[float, float, float]:
+        """Torque (roll, pitch, yaw) the last motor commands produce (projection on the mix)."""
+        a = self._achieved
+        return (float(a[0]), float(a[1]), float(a[2]))
 
     def allocate(self, roll: float, pitch: float, yaw: float, thrust: float) -> list[float]:
         """Motor commands for normalized torque (roll, pitch, yaw) and collective thrust 0..1."""
-        mr, mp, my = self.m_roll, self.m_pitch, self.m_yaw
-        u = [thrust + roll * mr[i] + pitch * mp[i] for i in range(6)]
-        down = (-1.0,) * 6  # "increase" along this vector lowers the thrust
-        # (each desaturation is a no-op when nothing saturates: skip it then, it is the hot path)
-        if min(u) < 0.0 or max(u) > 1.0:
-            self._desat(u, down, 0.0, 1.0, increase_only=True)
-            self._desat(u, mr, 0.0, 1.0)
-            self._desat(u, mp, 0.0, 1.0)
-        u = [u[i] + yaw * my[i] for i in range(6)]
-        if min(u) < 0.0 or max(u) > 1.15:
-            self._desat(u, my, 0.0, 1.15)
-        if max(u) > 1.0:
-            self._desat(u, down, 0.0, 1.0, increase_only=True)
-        u = [0.0 if v < 0.0 else (1.0 if v > 1.0 else v) for v in u]
-        # achieved torque: projection on each (orthogonal) column
-        ar = sum(u[i] * mr[i] for i in range(6)) / self._nr
-        ap = sum(u[i] * mp[i] for i in range(6)) / self._np
-        ay = sum(u[i] * my[i] for i in range(6)) / self._ny
-        self.achieved = (ar, ap, ay)
-        eps = 1e-4
-        self.sat_pos = (ar < roll - eps, ap < pitch - eps, ay < yaw - eps)
-        self.sat_neg = (ar > roll + eps, ap > pitch + eps, ay > yaw + eps)
-        return u
+        self.sat_bits = _k.allocate_hexa(float(roll), float(pitch), float(yaw), float(thrust),
+                                         self.mix, self.mix_norm_sq, self.u, self._achieved)
+        return self.u.tolist()

@@ -24,6 +24,7 @@ from vehicle_sim.control import (
     thrust_to_attitude,
     yaw_of,
 )
+from vehicle_sim.control_kernels import rate_pid_allocate
 from vehicle_sim.params import ParamStore
 from vehicle_sim.physics import ARM_SIDES, Physics
 from vehicle_sim.sensors import Estimator, Imu, ImuReading, NoiseSource
@@ -200,10 +201,19 @@ class VehicleSim:
             elif self._rates_direct is not None:
                 r = self._rates_direct
                 self._rate_sp = tuple(0.0 if x != x else x for x in r)  # type: ignore[assignment]
-        torque = self._rate_ctrl.update(
-            dt_rate, est.angular_velocity_frd, self._rate_sp, self._ang_acc,
-            self.commander.landed, self._alloc.sat_pos, self._alloc.sat_neg)
-        u = self._alloc.allocate(torque[0], torque[1], torque[2], self._thrust)
+        # rate PID and allocation in one compiled call (RateControl.update then
+        # ControlAllocator.allocate, bit-identical; the saturation flags of the previous tick gate
+        # the integrators)
+        rc = self._rate_ctrl
+        al = self._alloc
+        w = est.angular_velocity_frd
+        sp = self._rate_sp
+        aa = self._ang_acc
+        al.sat_bits = rate_pid_allocate(
+            dt_rate, w[0], w[1], w[2], float(sp[0]), float(sp[1]), float(sp[2]),
+            aa[0], aa[1], aa[2], bool(self.commander.landed), rc.current_gains(), rc.rate_int,
+            al.sat_bits, float(self._thrust), al.mix, al.mix_norm_sq, al.u, al._achieved)
+        u = al.u.tolist()
         self._u = u
         ph.set_motor_commands(u)
 
