@@ -15,10 +15,8 @@ import math
 import struct
 from dataclasses import dataclass
 
-import numpy as np
 from pymavlink.dialects.v20 import common as mavlink
 
-from aerial_interfaces.frames import quat_to_euler_zyx, quat_to_matrix
 from vehicle_sim.commander import MAIN_MODE_OFFBOARD, AttitudeSetpoint, OffboardSetpoint
 
 M = mavlink
@@ -159,6 +157,55 @@ def float_as_int32(value: float) -> int:
     return struct.unpack("<i", struct.pack("<f", float(value)))[0]
 
 
+def _unit_quat(q: tuple) -> tuple[float, float, float, float]:
+    """q / |q| in plain floats (NaN for a zero quaternion, as numpy's 0/0)."""
+    w, x, y, z = q
+    n = math.sqrt(w * w + x * x + y * y + z * z) or math.nan
+    return w / n, x / n, y / n, z / n
+
+
+def _euler_zyx(q: tuple) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) [rad] ZYX of q (FRD in NED), as PX4's ATTITUDE: the operations of
+    aerial_interfaces.frames.quat_to_euler_zyx in plain floats (bit-identical, no numpy)."""
+    w, x, y, z = _unit_quat(q)
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def _world_to_body(q: tuple, v: tuple) -> tuple[float, float, float]:
+    """R(q)^T v: a NED vector in the body FRD frame; the operations of
+    ``aerial_interfaces.frames.quat_to_matrix(q).T @ v`` in plain floats (bit-identical)."""
+    w, x, y, z = _unit_quat(q)
+    r00 = 1 - 2 * (y * y + z * z)
+    r01 = 2 * (x * y - w * z)
+    r02 = 2 * (x * z + w * y)
+    r10 = 2 * (x * y + w * z)
+    r11 = 1 - 2 * (x * x + z * z)
+    r12 = 2 * (y * z - w * x)
+    r20 = 2 * (x * z - w * y)
+    r21 = 2 * (y * z + w * x)
+    r22 = 1 - 2 * (x * x + y * y)
+    v0, v1, v2 = float(v[0]), float(v[1]), float(v[2])
+    return (r00 * v0 + r10 * v1 + r20 * v2,
+            r01 * v0 + r11 * v1 + r21 * v2,
+            r02 * v0 + r12 * v1 + r22 * v2)
+
+
+# ODOMETRY covariances (upper triangles, row-major): pose 1e-4 m^2 / 1e-5 rad^2, velocity
+# 1e-3 (m/s)^2 / 1e-4 (rad/s)^2 on the diagonal entries 0, 6, 11, 15, 18, 20
+_POSE_COV = [0.0] * 21
+_VEL_COV = [0.0] * 21
+for _i in (0, 6, 11):
+    _POSE_COV[_i] = 1e-4
+    _VEL_COV[_i] = 1e-3
+for _i in (15, 18, 20):
+    _POSE_COV[_i] = 1e-5
+    _VEL_COV[_i] = 1e-4
+del _i
+
+
 def _clamp_int(v: float, lo: int, hi: int) -> int:
     if not math.isfinite(v):
         return lo
@@ -297,7 +344,7 @@ class TelemetryBuilder:
 
     def attitude(self) -> mavlink.MAVLink_message:
         est = self.vehicle.estimate()
-        roll, pitch, yaw = quat_to_euler_zyx(est.quaternion_wxyz)
+        roll, pitch, yaw = _euler_zyx(est.quaternion_wxyz)
         p, q, r = est.angular_velocity_frd
         return M.MAVLink_attitude_message(self._boot_ms(), roll, pitch, yaw, p, q, r)
 
@@ -320,7 +367,7 @@ class TelemetryBuilder:
         lat, lon, alt = ned_to_global(self.origin, est.position_ned)
         home_z = self.vehicle.home_position_ned[2]
         vx, vy, vz = est.velocity_ned
-        _, _, yaw = quat_to_euler_zyx(est.quaternion_wxyz)
+        _, _, yaw = _euler_zyx(est.quaternion_wxyz)
         hdg = _clamp_int(math.degrees(yaw) % 360.0 * 100.0, 0, 35999)
         return M.MAVLink_global_position_int_message(
             self._boot_ms(),
@@ -360,17 +407,7 @@ class TelemetryBuilder:
     def odometry(self) -> mavlink.MAVLink_message:
         est = self.vehicle.estimate()
         q = est.quaternion_wxyz
-        R = quat_to_matrix(q)
-        v_body = R.T @ np.asarray(est.velocity_ned, dtype=float)
-        pose_cov = [0.0] * 21
-        vel_cov = [0.0] * 21
-        # Upper-triangle diagonal entries: 0, 6, 11, 15, 18, 20.
-        for i, var in zip((0, 6, 11), (1e-4, 1e-4, 1e-4), strict=True):
-            pose_cov[i] = var
-            vel_cov[i] = 1e-3
-        for i in (15, 18, 20):
-            pose_cov[i] = 1e-5
-            vel_cov[i] = 1e-4
+        v_body = _world_to_body(q, est.velocity_ned)
         p, qq, r = est.angular_velocity_frd
         return M.MAVLink_odometry_message(
             self._usec(),
@@ -380,8 +417,8 @@ class TelemetryBuilder:
             list(q),
             float(v_body[0]), float(v_body[1]), float(v_body[2]),
             p, qq, r,
-            pose_cov,
-            vel_cov,
+            list(_POSE_COV),
+            list(_VEL_COV),
             0,
             M.MAV_ESTIMATOR_TYPE_AUTOPILOT,
             100,
@@ -449,10 +486,11 @@ class TelemetryBuilder:
     def hil_state_quaternion(self) -> mavlink.MAVLink_message:
         tr = self.vehicle.truth()
         lat, lon, alt = ned_to_global(self.origin, tr.position_ned)
-        R = quat_to_matrix(tr.quaternion_wxyz)
         # Specific force in body FRD (what an ideal accelerometer reads) [mG].
-        f_body = R.T @ (np.asarray(tr.acceleration_ned, dtype=float) - np.array([0.0, 0.0, GRAVITY_M_S2]))
-        mg = f_body / GRAVITY_M_S2 * 1000.0
+        a = tr.acceleration_ned
+        f_body = _world_to_body(tr.quaternion_wxyz,
+                                (a[0] - 0.0, a[1] - 0.0, a[2] - GRAVITY_M_S2))
+        mg = [f / GRAVITY_M_S2 * 1000.0 for f in f_body]
         vx, vy, vz = tr.velocity_ned
         speed_cm_s = _clamp_int(math.sqrt(vx * vx + vy * vy + vz * vz) * 100.0, 0, 65535)
         p, q, r = tr.angular_velocity_frd
@@ -477,7 +515,7 @@ class TelemetryBuilder:
         est = self.vehicle.estimate()
         vx, vy, vz = est.velocity_ned
         ground = math.hypot(vx, vy)
-        _, _, yaw = quat_to_euler_zyx(est.quaternion_wxyz)
+        _, _, yaw = _euler_zyx(est.quaternion_wxyz)
         motors = self.vehicle.motor_outputs
         throttle = _clamp_int(100.0 * sum(motors) / max(1, len(motors)), 0, 100)
         alt = self.origin[2] - float(est.position_ned[2])

@@ -69,3 +69,19 @@ def test_int32_params_roundtrip_over_their_ranges():
                 assert float_as_int32(int32_as_float(v)) == v, spec.name
     # Bytewise is not a cast: 1 travels as the float with bits 0x00000001.
     assert int32_as_float(1) != 1.0 and int32_as_float(1) > 0
+
+
+def test_plain_float_rotations_are_bit_identical_to_aerial_interfaces() -> None:
+    """The telemetry's numpy-free euler angles and world-to-body rotation give the very doubles
+    of aerial_interfaces.frames (quat_to_euler_zyx, quat_to_matrix(q).T @ v)."""
+    import numpy as np
+
+    from aerial_interfaces.frames import quat_to_euler_zyx, quat_to_matrix
+    from vehicle_sim.mavlink_telemetry import _euler_zyx, _world_to_body
+
+    rng = np.random.default_rng(20261222)
+    for _ in range(20000):
+        q = tuple(float(v) for v in rng.normal(size=4) * rng.choice([1e-3, 1.0, 30.0]))
+        v = tuple(float(x) for x in rng.normal(0.0, 5.0, 3))
+        assert _euler_zyx(q) == quat_to_euler_zyx(q)
+        assert _world_to_body(q, v) == tuple(float(x) for x in quat_to_matrix(q).T @ np.asarray(v))

@@ -20,6 +20,7 @@ from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle_sim import mavlink_telemetry as tm
 from vehicle_sim.mavlink_frames import FrameDecoder, FrameGate
+from vehicle_sim.mavlink_pack import fast_packable, pack_unsigned
 
 __all__ = ["COMPONENT_ID", "SYSTEM_ID", "Link", "LinkConfig", "addressed_to_us", "default_links"]
 
@@ -124,10 +125,15 @@ class Link:
 
     def pack(self, msg: mavlink.MAVLink_message) -> bytes | None:
         """The frame of msg (signed if the link signs), or None if a field is out of range."""
+        mav = self.mav
         if self.signer is not None:
-            self.signer.prepare_outgoing(self.mav)
+            self.signer.prepare_outgoing(mav)
         try:
-            buf = msg.pack(self.mav)
+            if not mav.signing.sign_outgoing and fast_packable(msg):
+                # the same bytes as msg.pack(mav), several times cheaper (vehicle_sim.mavlink_pack)
+                buf = pack_unsigned(msg, mav.seq, mav.srcSystem, mav.srcComponent)
+            else:
+                buf = msg.pack(mav)
         except Exception:  # struct.error on an out-of-range field: never kill the loop
             self.tx_errors += 1
             return None
