@@ -17,7 +17,12 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
+import zenoh
+
+from aerial_interfaces.bus import Keys, PayloadError, decode_json_object
+from aerial_interfaces.lockstep import TurnAck, decode_clock_tick, encode_turn_ack, liveliness_key
 from tests.support.ports import free_port
 from tests.support.processes import BIN, start_logged, stop_session
 
@@ -167,3 +172,79 @@ class LossyRelay:
         self._thread.join(timeout=2)
         self.sock.close()
         self.out.close()
+
+
+class LockstepPeer:
+    """The test itself as a lockstep peer of ``vehicle-sim --lockstep``
+    (:mod:`aerial_interfaces.lockstep`): it declares the liveliness token
+    ``{ns}/lockstep/peer/{name}`` and acknowledges only the ticks the test lets pass
+    (:meth:`next_tick`, then :meth:`ack`), so the whole lockstep stack stands at a tick for as long
+    as the test works there (the simulator republishes it ``held``; the companion and the arm
+    emulator wait in sim time, so nothing goes stale). Start the simulator with
+    ``--lockstep-peers NAME`` as well (``Stack(sim_args=["--lockstep-peers", NAME])``: the option
+    adds to the stack's own peers) so that it waits for this peer from sim time 0.
+
+    The simulator leaves a peer behind that has not acknowledged for its
+    ``--lockstep-peer-timeout-s`` (10 s of wall time by default): a test holds a tick for less.
+    A clock sample that is not the simulator's lockstep sample (a test's hostile payload on
+    ``{ns}/clock``) is ignored. ``session`` is the caller's (closed by it, after :meth:`close`)."""
+
+    def __init__(self, session: Any, namespace: str, name: str = "test") -> None:
+        self.keys = Keys(namespace)
+        self.name = name
+        self._cv = threading.Condition()
+        self._ticks: list[float] = []
+        self._taken: float | None = None
+        self._acked: float | None = None
+        # BLOCK: a dropped ack would hold the simulator until its peer timeout
+        self._pub = session.declare_publisher(self.keys.clock_ack(name), express=True,
+                                              congestion_control=zenoh.CongestionControl.BLOCK)
+        self._sub = session.declare_subscriber(self.keys.clock, self._on_clock)
+        self._token = session.liveliness().declare_token(liveliness_key(namespace, name))
+
+    def _on_clock(self, sample: Any) -> None:
+        try:
+            tick = decode_clock_tick(decode_json_object(sample.payload.to_bytes(), self.keys.clock),
+                                     self.keys.clock)
+        except PayloadError:
+            return  # not the simulator's sample
+        if tick is None:
+            return
+        with self._cv:
+            if tick.held and self._acked is not None and abs(tick.sim_time_s - self._acked) < 1e-9:
+                self._put(self._acked)  # still held at the tick this peer acked: again
+            self._ticks.append(tick.sim_time_s)
+            self._cv.notify_all()
+
+    def next_tick(self, timeout_s: float) -> float | None:
+        """The sim time [s] of the next tick not taken yet (the one the simulator holds for this
+        peer), waiting up to ``timeout_s`` of wall time for it; None if none came."""
+        deadline = time.monotonic() + timeout_s
+        with self._cv:
+            while True:
+                while self._ticks:
+                    t = self._ticks.pop(0)
+                    if self._taken is None or t > self._taken + 1e-9:
+                        self._taken = t
+                        return t
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cv.wait(remaining)
+
+    def ack(self, t: float) -> None:
+        """This peer is done with tick ``t`` [s]: the simulator may pass it."""
+        with self._cv:
+            self._acked = t
+        self._put(t)
+
+    def _put(self, t: float) -> None:
+        self._pub.put(encode_turn_ack(TurnAck(t)))
+
+    def close(self) -> None:
+        """Leave the lockstep (the token goes: the simulator stops waiting for this peer at once)."""
+        for obj in (self._token, self._sub, self._pub):
+            try:
+                obj.undeclare()
+            except Exception:  # noqa: BLE001 - the session is closing
+                pass

@@ -59,6 +59,7 @@ import zenoh
 
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, ArmCommand, decode_state
 from aerial_interfaces.bus import DROP_REASONS, Clock, Keys, decode_json_object, open_session
+from aerial_interfaces.lockstep import COMPANION_PEER
 from companion.arm_client import ArmClient
 from companion.control.ticks import LockstepTicks, TickClock
 from companion.estimation import StateEstimator
@@ -539,7 +540,6 @@ def test_vehicle_sim_drops_and_counts_every_hostile_payload(procs: list[_Process
 
 def test_companion_intakes_drop_and_count_every_hostile_payload() -> None:
     from aerial_interfaces.bus import IntakeDrops, PayloadError
-    from aerial_interfaces.lockstep import COMPANION_PEER
 
     ns = unique_namespace("zfz")
     keys = Keys(ns)
@@ -636,3 +636,185 @@ def test_companion_intakes_drop_and_count_every_hostile_payload() -> None:
             obj.close()
         companion.close()
     _report("companion", fuzz, dropped, wall_s)
+
+
+# ------------------------------------------------------------------------------------------------
+# companion, the real process, in flight
+# ------------------------------------------------------------------------------------------------
+
+#: The name of the test's lockstep peer (``vehicle-sim --lockstep-peers``).
+FUZZ_PEER = "fuzz"
+#: The fuzz starts at the first tick at or after this sim time: in the execute phase of the
+#: mission flown (10.97 s to 14.97 s; the test checks it on the log).
+FUZZ_FROM_S = 12.0
+#: missions/takeoff_arms_land.yaml with a shorter execute (4 s, not 10 s) and hold (1 s, not 3 s):
+#: the same flight, 8 s of sim time less.
+SHORTER_PHASES = (("{type: execute, duration_s: 10}", "{type: execute, duration_s: 4}"),
+                  ("{type: hold, duration_s: 3}", "{type: hold, duration_s: 1}"))
+#: Hostile payloads published per tick held, and at most this many arm states per side (the
+#: simulator's arm-state ring channel holds ARM_STATE_QUEUE = 64 per side between two drains).
+CHUNK, MAX_ARM_STATES_PER_SIDE = 100, 40
+
+
+def _until(predicate: Callable[[], Any], what: str, timeout_s: float = 30.0) -> Any:
+    """Poll ``predicate`` every 2 ms until it is true (the bound only fails a broken process)."""
+    deadline = time.monotonic() + timeout_s
+    while not (value := predicate()):
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
+        time.sleep(0.002)
+    return value
+
+
+def _sum(dropped: dict[str, dict[str, int]], *intakes: str) -> int:
+    return sum(sum(dropped.get(i, {}).values()) for i in intakes)
+
+
+def _numbers(m: Any) -> list[float]:
+    if isinstance(m, dict):
+        return [x for v in m.values() for x in _numbers(v)]
+    if isinstance(m, list):
+        return [x for v in m for x in _numbers(v)]
+    return [float(m)] if isinstance(m, (int, float)) and not isinstance(m, bool) else []
+
+
+def test_companion_process_drops_and_counts_every_hostile_payload_in_flight(tmp_path: Path) -> None:
+    """The companion as a real process (``companion run``, tests/e2e/stack.py: vehicle-sim,
+    arms-emulator and the companion, lockstep) flies missions/takeoff_arms_land.yaml (its execute
+    and hold phases shorter, SHORTER_PHASES); in its
+    execute phase 10,000 hostile payloads are published on its intakes ``{ns}/mocap/pose``
+    (``mocap_pose``), ``{ns}/arms/{left,right}/state`` (``arm_state``; the simulator takes them
+    too) and ``{ns}/clock`` (``clock``; the arm emulator takes them too). (``arm_info`` is not
+    among them: the companion process asks ``{ns}/arms/info`` nothing; the in-process test above
+    fuzzes it.)
+
+    Exact whatever the machine's speed: the test is a lockstep peer of the simulator
+    (:class:`tests.e2e.stack.LockstepPeer`), so the flight stands at a tick while the test works
+    there. At each tick from FUZZ_FROM_S on it first waits until everything published so far has
+    been judged (the companion's ``arm_state`` and ``clock`` counts, which its Zenoh callbacks
+    take, and the simulator's ``arm_state`` count, so its ring channel never overwrites), then
+    publishes CHUNK more (BLOCK congestion control), then lets the tick pass. After the last, it
+    lets tick after tick pass until the companion's counts (``mocap_pose`` is judged as the loop
+    pumps it, at its ticks) equal what was sent. The companion's session is open all that time
+    (it flies), and subscribed before (it joins the lockstep, at sim time 0, only after)."""
+    from companion.flightlog import read_log
+    from tests.e2e.stack import LockstepPeer, Stack
+    from tests.support.processes import REPO
+
+    text = (REPO / "missions" / "takeoff_arms_land.yaml").read_text()
+    for long, short in SHORTER_PHASES:
+        assert text.count(long) == 1, long
+        text = text.replace(long, short)
+    mission = tmp_path / "takeoff_arms_land_short.yaml"
+    mission.write_text(text)
+    stack = Stack(tmp_path, sim_args=["--lockstep-peers", FUZZ_PEER])
+    keys = Keys(stack.namespace)
+    log_path = tmp_path / "fuzz.mcap"
+    fuzz = Fuzzer(SEED + 4)
+    intakes = {"mocap": mocap_intake(), "clock": clock_intake(), "left": arm_state_intake("left"),
+               "right": arm_state_intake("right")}
+    stop = threading.Event()
+    errors: list[BaseException] = []
+    seen: dict[str, Any] = {}
+    comp: subprocess.Popen[str] | None = None
+    session = None
+    try:
+        stack.start_arms()
+        stack.start_sim()
+        session = open_session(connect=[stack.endpoint])
+        peer = LockstepPeer(session, stack.namespace, FUZZ_PEER)
+        pubs = {"mocap": _publisher(session, keys.mocap_pose), "clock": _publisher(session, keys.clock),
+                "left": _publisher(session, keys.arm_state("left")),
+                "right": _publisher(session, keys.arm_state("right"))}
+
+        def judged() -> bool:
+            """Everything published so far that is judged on arrival has been: the companion's
+            arm_state and clock, the simulator's arm_state."""
+            sent = fuzz.expected()
+            n_cb = _sum(sent, "arm_state", "clock")
+            return (_sum(_intake_drops(session, keys, COMPANION_PEER), "arm_state", "clock") == n_cb
+                    and _sum(_intake_drops(session, keys, "vehicle-sim"), "arm_state") == _sum(sent, "arm_state"))
+
+        def publish_chunk() -> None:
+            per_side: Counter[str] = Counter()
+            for _ in range(min(CHUNK, N_PAYLOADS - fuzz.total())):
+                u = fuzz.rng.random()
+                which = "mocap" if u < 0.4 else "clock" if u < 0.6 else "left" if u < 0.8 else "right"
+                if which in ("left", "right"):
+                    if per_side[which] >= MAX_ARM_STATES_PER_SIDE:
+                        which = "mocap"
+                    else:
+                        per_side[which] += 1
+                pubs[which].put(fuzz.payload(intakes[which]))
+
+        def fly() -> None:
+            """The peer's ticks: acked at once, except from FUZZ_FROM_S until all is counted."""
+            try:
+                while not stop.is_set():
+                    t = peer.next_tick(0.5)
+                    if t is None:
+                        continue
+                    if t >= FUZZ_FROM_S - 1e-9 and "done_s" not in seen:
+                        if "first_s" not in seen:
+                            assert _intake_drops_answered(session, keys, COMPANION_PEER), "the companion's queryable"
+                            seen["before"] = _intake_drops(session, keys, COMPANION_PEER)
+                            seen["first_s"], seen["wall0"] = t, time.monotonic()
+                        _until(judged, f"the payloads sent before tick {t:.2f} s to be judged")
+                        if fuzz.total() < N_PAYLOADS:
+                            publish_chunk()
+                            seen["last_s"] = t
+                        elif (dropped := _intake_drops(session, keys, COMPANION_PEER)) == fuzz.expected():
+                            seen["done_s"], seen["dropped"] = t, dropped
+                            seen["wall_s"] = time.monotonic() - seen["wall0"]
+                    peer.ack(t)
+            except BaseException as exc:  # noqa: BLE001 - reported by the test; the flight goes on
+                errors.append(exc)
+                peer.close()  # the simulator stops waiting for this peer at once
+
+        flyer = threading.Thread(target=fly, daemon=True)
+        flyer.start()
+        comp = subprocess.Popen(stack.companion_argv(mission, log_path), stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True, cwd=REPO)
+        out, err = comp.communicate(timeout=600)
+        stop.set()
+        flyer.join(10)
+        if errors:
+            raise errors[0]
+        # the other intakes counted them too: the simulator the arm states, the emulator the clock
+        expected = fuzz.expected()
+        sim_dropped = _intake_drops(session, keys, "vehicle-sim")
+        emu_dropped = _intake_drops(session, keys, "arms-emulator")
+        peer.close()
+    finally:
+        stop.set()
+        if comp is not None and comp.poll() is None:
+            comp.kill()
+            comp.wait(10)
+        if session is not None:
+            session.close()
+        stack.close()
+
+    # the companion lived, flew the mission and succeeded
+    assert comp.returncode == 0, out[-3000:] + err[-3000:]
+    assert "Traceback" not in err
+    assert fuzz.total() == N_PAYLOADS
+    assert seen["before"] == {}  # nothing dropped before the fuzz
+    assert seen["dropped"] == expected  # every hostile payload dropped and counted, per class
+    assert sim_dropped == {"arm_state": expected["arm_state"]}
+    assert emu_dropped == {"clock": expected["clock"]}
+    log = read_log(log_path)
+    summary = log.topic("/summary").messages[-1]
+    assert summary["success"] is True and summary["reason"] == "mission completed", summary
+    ev = log.topic("/events")
+    at = {m["code"]: t for t, m in zip(ev.times_s, ev.messages, strict=True)}
+    # fuzzed in flight, in the execute phase, and every payload judged before it ended
+    assert at["phase.execute"] <= seen["first_s"] < seen["last_s"] < seen["done_s"] < at["phase.hold"], (seen, at)
+    # the flight log's last word on it (companion/events.py mission.intake_drops)
+    last = [m["message"] for m in ev.messages if m["code"] == "mission.intake_drops"]
+    assert last == [f"intake drops: {N_PAYLOADS} {json.dumps(expected, separators=(',', ':'))}"], last
+    # no NaN left it
+    for topic in ("/setpoint/vehicle", "/setpoint/joints"):
+        values = [x for m in log.topic(topic).messages for x in _numbers(m)]
+        assert values and all(math.isfinite(x) for x in values), topic
+    _report(f"companion (the process, in flight: sim time {seen['first_s']:.2f}-{seen['done_s']:.2f} s)",
+            fuzz, seen["dropped"], seen["wall_s"])
