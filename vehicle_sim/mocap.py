@@ -22,7 +22,6 @@ from typing import Any
 
 import numpy as np
 
-from aerial_interfaces.frames import quat_multiply
 from vehicle_sim.errors import VehicleSimError
 
 
@@ -129,26 +128,34 @@ class MocapEmulator:
         if self.config.dropout_prob > 0 and self._rng.random() < self.config.dropout_prob:
             self.dropped += 1
             return
-        p = np.asarray(position_ned, dtype=float)
-        q = np.asarray(quaternion_wxyz, dtype=float)
+        # plain floats (no numpy arithmetic: the same doubles, a fraction of the cost; the noise
+        # draws are the same Generator calls)
+        px, py, pz = (float(v) for v in position_ned)
+        qw, qx, qy, qz = (float(v) for v in quaternion_wxyz)
         if self.config.noise_m > 0:
-            p = p + self._rng.normal(0.0, self.config.noise_m, 3)
+            dp = self._rng.normal(0.0, self.config.noise_m, 3).tolist()
+            px, py, pz = px + dp[0], py + dp[1], pz + dp[2]
         if self.config.noise_rad > 0:
-            dtheta = self._rng.normal(0.0, self.config.noise_rad, 3)
-            angle = float(np.linalg.norm(dtheta))
+            tx, ty, tz = self._rng.normal(0.0, self.config.noise_rad, 3).tolist()
+            angle = math.sqrt(tx * tx + ty * ty + tz * tz)
             if angle > 0:
-                axis = dtheta / angle
-                dq = np.concatenate(([math.cos(angle / 2)], math.sin(angle / 2) * axis))
-                q = quat_multiply(q, dq)  # perturbation in the body frame
-        q = q / np.linalg.norm(q)
-        if q[0] < 0:
-            q = -q  # one hemisphere, as VICON reports
+                c, sn = math.cos(angle / 2), math.sin(angle / 2)
+                bw, bx, by, bz = c, sn * (tx / angle), sn * (ty / angle), sn * (tz / angle)
+                # q * dq: a perturbation in the body frame (aerial_interfaces.frames.quat_multiply)
+                qw, qx, qy, qz = (qw * bw - qx * bx - qy * by - qz * bz,
+                                  qw * bx + qx * bw + qy * bz - qz * by,
+                                  qw * by - qx * bz + qy * bw + qz * bx,
+                                  qw * bz + qx * by - qy * bx + qz * bw)
+        n = math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz) or math.nan
+        qw, qx, qy, qz = qw / n, qx / n, qy / n, qz / n
+        if qw < 0:
+            qw, qx, qy, qz = -qw, -qx, -qy, -qz  # one hemisphere, as VICON reports
         self._pending.append(
             {
                 "seq": seq,
                 "stamp": stamp,
-                "position_ned": [float(v) for v in p],
-                "quaternion_wxyz": [float(v) for v in q],
+                "position_ned": [px, py, pz],
+                "quaternion_wxyz": [qw, qx, qy, qz],
             }
         )
 
