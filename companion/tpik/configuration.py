@@ -120,6 +120,10 @@ class RobotConfiguration:
         self._v_pos: list[NDArray[np.float64]] = []
         self._v_rot: list[NDArray[np.float64]] = []
         self._v_jac: list[NDArray[np.float64]] = []
+        self._v_pos_all: NDArray[np.float64] = np.zeros((0, 3))
+        self._v_rot_all: NDArray[np.float64] = np.zeros((0, 3, 3))
+        self._v_jac_all: NDArray[np.float64] = np.zeros((0, 6, self.model.nv))
+        self._frames_version = 0
         self._w_step: list[int] = []
         self._pt_step: list[int] = []
         self._pt: list[tuple[tuple[float, float, float], NDArray[np.float64]]] = []
@@ -190,9 +194,7 @@ class RobotConfiguration:
         self._frame_names.append(name)
         self._frame_ids.append(fid)
         self._frame_arm.append(self._arm_of_frame(fid))
-        self._v_pos.append(np.zeros(3))
-        self._v_rot.append(np.eye(3))
-        self._v_jac.append(np.zeros((6, self.model.nv)))
+        self._grow_frame_arrays()
         self._w_step.append(-1)
         self._pt_step.append(-1)
         self._pt.append(((0.0, 0.0, 0.0), np.zeros((3, 0))))
@@ -202,6 +204,26 @@ class RobotConfiguration:
         if self._step > 0:  # keep the configuration consistent: fill the new frame now
             self.update(self._x.copy())
         return len(self._frame_names) - 1
+
+    def _grow_frame_arrays(self) -> None:
+        """One more slot in the stacked per-frame arrays (p^V (F, 3), R^V (F, 3, 3), J^V
+        (F, 6, nv)); ``_v_pos`` / ``_v_rot`` / ``_v_jac`` are views of their rows, refilled in
+        place by :meth:`update`, so that a compiled step (``companion.tpik._fused``) reads every
+        tracked frame from three arrays. ``_frames_version`` counts the reallocations."""
+        f = len(self._v_pos) + 1
+        pos = np.zeros((f, 3))
+        rot = np.zeros((f, 3, 3))
+        jac = np.zeros((f, 6, self.model.nv))
+        if f > 1:  # keep the filled slots (a frame registered after an update)
+            pos[:-1] = self._v_pos_all
+            rot[:-1] = self._v_rot_all
+            jac[:-1] = self._v_jac_all
+        rot[-1] = np.eye(3)
+        self._v_pos_all, self._v_rot_all, self._v_jac_all = pos, rot, jac
+        self._v_pos[:] = list(pos)
+        self._v_rot[:] = list(rot)
+        self._v_jac[:] = list(jac)
+        self._frames_version += 1
 
     def _arm_of_frame(self, fid: int) -> ArmInfo | None:
         """The arm whose joints move frame ``fid`` (None for frames rigid on the vehicle)."""
@@ -236,7 +258,7 @@ class RobotConfiguration:
     def frame_positions_in_vehicle(self) -> Sequence[NDArray[np.float64]]:
         """p^V (3,) m of every tracked frame in F_V, by slot, at the last :meth:`update`.
 
-        Pinocchio's arrays, no copy: valid until the next update (index it each step)."""
+        Rows of one stacked array, refilled in place by each update: copy what you keep."""
         return self._v_pos
 
     @property
@@ -257,7 +279,7 @@ class RobotConfiguration:
         p^V = R_V^T (p - p_V); J^V: the velocity of the frame relative to the vehicle, in F_V,
         per joint rate of the arm that carries it (the arm-base Jacobians of eq. 25, 32, 36, 40
         up to the constant arm-base rotation). The vehicle columns of the relative velocity are
-        exactly zero (arms are mounted rigidly on F_V). Straight from Pinocchio, no copy.
+        exactly zero (arms are mounted rigidly on F_V). Views, no copy (refilled by each update).
         """
         arm = self._frame_arm[slot]
         if arm is None:
@@ -418,9 +440,9 @@ class RobotConfiguration:
         v_pos, v_rot, v_jac = self._v_pos, self._v_rot, self._v_jac
         for k, fid in enumerate(self._frame_ids):
             h = pin.updateFramePlacement(model, data, fid).homogeneous
-            v_pos[k] = h[0:3, 3]
-            v_rot[k] = h[0:3, 0:3]
-            v_jac[k] = pin.getFrameJacobian(model, data, fid, _LWA)
+            v_pos[k][:] = h[0:3, 3]
+            v_rot[k][:] = h[0:3, 0:3]
+            v_jac[k][:] = pin.getFrameJacobian(model, data, fid, _LWA)
         self._step += 1
         self._updated = True
 

@@ -10,7 +10,7 @@ sides with the measured uncontrolled velocities moved over (eq. 5). Evaluations 
 from __future__ import annotations
 
 import operator
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -37,12 +37,12 @@ class Problem:
     set_jacobian_c: controlled columns of the set-based rows (unweighted), shape (q, n_c).
     """
 
-    __slots__ = ("hierarchy", "evals", "jacobian", "zeta_u", "set_value", "buffer", "_efv")
+    __slots__ = ("hierarchy", "_evals", "jacobian", "zeta_u", "set_value", "buffer", "_efv")
 
     def __init__(
         self,
         hierarchy: Hierarchy,
-        evals: tuple[TaskEval, ...],
+        evals: tuple[TaskEval, ...] | Callable[[], tuple[TaskEval, ...]],
         jacobian: NDArray[np.float64],
         zeta_u: NDArray[np.float64],
         set_value: NDArray[np.float64],
@@ -51,11 +51,19 @@ class Problem:
     ) -> None:
         self.hierarchy = hierarchy
         self._efv = efv  # [errors, feedforwards, values] of the equality tasks (fresh per step)
-        self.evals = evals
+        self._evals = evals  # or a function making them on first use (the compiled step)
         self.jacobian = jacobian
         self.zeta_u = zeta_u
         self.set_value = set_value
         self.buffer = buffer
+
+    @property
+    def evals(self) -> tuple[TaskEval, ...]:
+        """Every task's evaluation of this step, in hierarchy order."""
+        ev = self._evals
+        if callable(ev):
+            ev = self._evals = ev()
+        return ev
 
     def _view(self, name: str) -> NDArray[np.float64]:
         return self.buffer[self.hierarchy._buf[name]]
@@ -117,18 +125,7 @@ def _gather(
     h: Hierarchy, config: Any, zeta_u: ArrayLike | None
 ) -> tuple[list[TaskEval], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """Evaluate every task and stack what the kernels read (structure checked here)."""
-    nu = h.system.uncontrolled_idx.size
-    if zeta_u is None:
-        zu = h._zero_u
-    elif type(zeta_u) is np.ndarray and zeta_u.shape == (nu,) and zeta_u.dtype == np.float64:
-        zu = zeta_u.copy()
-    else:
-        zu = np.array(zeta_u, dtype=float).reshape(-1)
-        if zu.shape != (nu,):
-            raise TaskError(
-                f"solver: field 'zeta_u' has {zu.size} entries, expected {nu} (uncontrolled "
-                "variables)"
-            )
+    zu = _zeta_u(h, zeta_u)
     tasks = h.tasks
     if h._batches:
         evals = h._eval_template.copy()
@@ -182,6 +179,22 @@ def _gather(
         efv.shape,
     )
     return evals, jac, efv, set_value, zu
+
+
+def _zeta_u(h: Hierarchy, zeta_u: ArrayLike | None) -> NDArray[np.float64]:
+    """The measured uncontrolled velocities as a fresh float vector of the right size."""
+    nu = h.system.uncontrolled_idx.size
+    if zeta_u is None:
+        return h._zero_u
+    if type(zeta_u) is np.ndarray and zeta_u.shape == (nu,) and zeta_u.dtype == np.float64:
+        return zeta_u.copy()
+    zu = np.array(zeta_u, dtype=float).reshape(-1)
+    if zu.shape != (nu,):
+        raise TaskError(
+            f"solver: field 'zeta_u' has {zu.size} entries, expected {nu} (uncontrolled "
+            "variables)"
+        )
+    return zu
 
 
 def _raise_rejected(h: Hierarchy, evals: Sequence[TaskEval], zu: NDArray[np.float64], status: int) -> None:

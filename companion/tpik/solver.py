@@ -53,11 +53,13 @@ but task rates are then slower than commanded; the measured zeta_u is not scaled
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from companion.tpik._fused import FusedStep
 from companion.tpik._kernels import (
     select_fused,
     select_mode_kernel,
@@ -65,7 +67,7 @@ from companion.tpik._kernels import (
     step_fused,
 )
 from companion.tpik.hierarchy import Hierarchy
-from companion.tpik.problem import Problem, _gather, _raise_rejected, build_problem
+from companion.tpik.problem import Problem, _gather, _raise_rejected, _zeta_u, build_problem
 from companion.tpik.solution import Solution
 from companion.tpik.system import MultiRobotSystem
 from companion.tpik.task import TaskError
@@ -95,8 +97,10 @@ class Solver:
         steps: number of steps since construction or reset.
     """
 
-    def __init__(self, hierarchy: Hierarchy) -> None:
+    def __init__(self, hierarchy: Hierarchy, *, fused: bool = True) -> None:
         self.hierarchy = hierarchy
+        self._fused: FusedStep | None = None
+        self._try_fused = bool(fused)  # False: every step through the tasks' evaluate
         self._prev = np.zeros(hierarchy.q, dtype=bool)
         self.mode_switches = 0
         self.steps = 0
@@ -111,21 +115,45 @@ class Solver:
         return self._prev.copy()
 
     def step(self, config: Any, zeta_u: ArrayLike | None = None) -> Solution:
-        """One IK step on ``config`` (kinematics already updated): build, select mode, solve."""
+        """One IK step on ``config`` (kinematics already updated): build, select mode, solve.
+
+        When every task is of a kind ``companion.tpik._fused`` covers, the evaluation of every
+        task and the solver are one compiled call; otherwise (or for a step that needs a numpy
+        fallback) each task's ``evaluate``, then the compiled solver. Same results.
+        """
         h = self.hierarchy
-        evals, jac, efv, set_value, zu = _gather(h, config, zeta_u)
-        buf = np.empty(h._buf_size)
+        fs = self._fused
+        if self._try_fused and (fs is None or fs.stale(config)):
+            built = FusedStep.build(h, config)
+            if built is not None:
+                fs = self._fused = built
+            elif fs is None:
+                self._try_fused = False  # some task is not covered: always the generic path
+            else:
+                fs = None  # not the plan's configuration: the generic path (and its errors)
         active = np.empty(h.q, dtype=np.bool_)
-        n_solves = step_fused(
-            jac, efv, set_value, zu, h._gain_eq, h._forbidden, h._static_i, h._static_f, buf,
-            self._prev, active, h.release_checks, self.steps,
-        )
+        res = None
+        if fs is not None and self._try_fused:
+            zu = _zeta_u(h, zeta_u)
+            res = fs.run(zu, self._prev, active, h.release_checks, self.steps)
+        if res is not None and fs is not None:
+            n_solves, out = res
+            jac = out[fs._sl_jac].reshape(fs._jac_shape)
+            efv, set_value, buf = out[fs._sl_efv], out[fs._sl_set], out[fs._buf0 :]
+            evals: Any = partial(fs.evals, jac, set_value)
+        else:
+            evals, jac, efv, set_value, zu = _gather(h, config, zeta_u)
+            buf = np.empty(h._buf_size)
+            n_solves = step_fused(
+                jac, efv, set_value, zu, h._gain_eq, h._forbidden, h._static_i, h._static_f,
+                buf, self._prev, active, h.release_checks, self.steps,
+            )
         if n_solves < 0:
             _raise_rejected(h, evals, zu, -n_solves)
         self.mode_switches += int(buf[-1])
         self.steps += 1
         self._prev = active
-        problem = Problem(h, tuple(evals), jac, zu, set_value, buf, efv)
+        problem = Problem(h, evals if callable(evals) else tuple(evals), jac, zu, set_value, buf, efv)
         sol = object.__new__(Solution)  # the frozen dataclass, without 6 frozen setattrs
         object.__setattr__(sol, "__dict__", {
             "zeta": buf[h._sl_zeta], "zeta_controlled": buf[h._sl_zc], "n_solves": n_solves,
