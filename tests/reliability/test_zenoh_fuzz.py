@@ -13,7 +13,12 @@ lost on the way):
   :class:`StateEstimator`, a pumped :class:`ArmClient`) on a Zenoh session of their own in this
   process, pumped by a thread as the loop pumps them: ``{ns}/mocap/pose`` (``mocap_pose``),
   ``{ns}/arms/{left,right}/state`` (``arm_state``), ``{ns}/clock`` (``clock``) and the replies of
-  a hostile ``{ns}/arms/info`` queryable to :meth:`ArmClient.request_info` (``arm_info``).
+  a hostile ``{ns}/arms/info`` queryable to :meth:`ArmClient.request_info` (``arm_info``);
+* ``companion run`` (a real process) flying a mission in the lockstep stack of
+  tests/e2e/stack.py: ``{ns}/mocap/pose``, ``{ns}/arms/{left,right}/state`` and ``{ns}/clock``
+  in its execute phase, the test holding each tick of the fuzz as a lockstep peer of the
+  simulator until what it sent is judged (see its test); its counts are also the last word of
+  its flight log (``/events`` code ``mission.intake_drops``), and the flight must succeed.
 
 The classes, each named after the :class:`aerial_interfaces.bus.DropReason` it must be dropped
 under: ``too_large`` (over the 1 MiB cap), ``empty``, ``not_utf8`` (invalid UTF-8 in a string),
@@ -30,7 +35,8 @@ lines too) equal what was sent, per intake per class, exactly; nothing hostile m
 (the servos accepted no command and hold the home pose; the simulator applied no arm state; the
 companion fused no mocap sample and took no arm state) and it still works (the emulator follows a
 valid command; the simulator's clock advances and it applies a valid arm state; the companion
-takes a valid clock sample, mocap sample, arm state and arm info). The figures are printed
+takes a valid clock sample, mocap sample, arm state and arm info; the companion process flies
+its mission to success, no NaN in its setpoints). The figures are printed
 (``-s``) and are the README's "Zenoh fuzz" rows::
 
     .venv/bin/python -m pytest -s -n 0 tests/reliability/test_zenoh_fuzz.py
