@@ -280,14 +280,27 @@ class AttitudeControl:
 
     def __init__(self, params: ParamStore) -> None:
         self.params = params
+        self._version = -1
+        self._gains: tuple = ()
+
+    def _current_gains(self) -> tuple:
+        """(yaw weight, [kp roll, pitch, yaw / yaw weight], rate limits [rad/s]), re-read after
+        any PARAM_SET (the ParamStore version changes)."""
+        p = self.params
+        if p.version != self._version:
+            yaw_w = min(max(p.get("MC_YAW_WEIGHT"), 0.0), 1.0)
+            kp = [p.get("MC_ROLL_P"), p.get("MC_PITCH_P"), p.get("MC_YAW_P")]
+            if yaw_w > 1e-4:
+                kp[2] /= yaw_w
+            lim = (math.radians(p.get("MC_ROLLRATE_MAX")), math.radians(p.get("MC_PITCHRATE_MAX")),
+                   math.radians(p.get("MC_YAWRATE_MAX")))
+            self._gains = (yaw_w, tuple(kp), lim)
+            self._version = p.version
+        return self._gains
 
     def update(self, q: tuple, qd: tuple, yawspeed_ff: float = _NAN) -> tuple[float, float, float]:
         """Body-rate setpoint [rad/s] FRD from attitude q and setpoint qd (FRD in NED)."""
-        p = self.params
-        yaw_w = min(max(p.get("MC_YAW_WEIGHT"), 0.0), 1.0)
-        kp = [p.get("MC_ROLL_P"), p.get("MC_PITCH_P"), p.get("MC_YAW_P")]
-        if yaw_w > 1e-4:
-            kp[2] /= yaw_w
+        yaw_w, kp, lim = self._current_gains()
         ez = _dcm_z(q)
         ezd = _dcm_z(qd)
         qd_red = _quat_from_two_vectors(ez, ezd)
@@ -311,8 +324,6 @@ class AttitudeControl:
             rates[0] += 2.0 * (x * z - w * y) * yawspeed_ff
             rates[1] += 2.0 * (y * z + w * x) * yawspeed_ff
             rates[2] += (1.0 - 2.0 * (x * x + y * y)) * yawspeed_ff
-        lim = (math.radians(p.get("MC_ROLLRATE_MAX")), math.radians(p.get("MC_PITCHRATE_MAX")),
-               math.radians(p.get("MC_YAWRATE_MAX")))
         return (min(max(rates[0], -lim[0]), lim[0]), min(max(rates[1], -lim[1]), lim[1]),
                 min(max(rates[2], -lim[2]), lim[2]))
 

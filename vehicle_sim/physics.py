@@ -49,6 +49,15 @@ class Physics:
         mujoco.mj_forward(self.model, self.data)
         # Motor commands are clipped to [0, 1] and copied to ctrl before each step.
         self._u = [0.0] * 6
+        # numpy views of the MjData buffers (fixed for the life of self.data): one attribute
+        # lookup and one slice .tolist() per state read instead of a pybind getter per element
+        self._qpos = self.data.qpos
+        self._qvel = self.data.qvel
+        self._qacc = self.data.qacc
+        self._ctrl = self.data.ctrl
+        m = self._motor
+        self._motor_slice = (slice(m[0], m[0] + 6) if m == list(range(m[0], m[0] + 6))
+                             else None)
 
     @property
     def time_s(self) -> float:
@@ -62,12 +71,16 @@ class Physics:
 
     def set_motor_commands(self, u: Sequence[float]) -> None:
         """Commands of the six motors, SIH numbering, each clipped to [0, 1]; NaN -> 0."""
-        ctrl = self.data.ctrl
-        for i, a in enumerate(self._motor):
+        clipped = self._u
+        for i in range(6):
             v = float(u[i])
-            v = 0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)
-            self._u[i] = v
-            ctrl[a] = v
+            clipped[i] = 0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)
+        if self._motor_slice is not None:  # SIH numbering: the motors are ctrl[0:6]
+            self._ctrl[self._motor_slice] = clipped
+        else:
+            ctrl = self._ctrl
+            for i, a in enumerate(self._motor):
+                ctrl[a] = clipped[i]
 
     @property
     def motor_commands(self) -> tuple[float, ...]:
@@ -124,36 +137,35 @@ class Physics:
     def position_ned(self) -> tuple[float, float, float]:
         """Body frame origin [m] in the local NED frame (origin: the body at rest at the start,
         as PX4's EKF origin, so z = 0 on the ground and the floor is at z = +GEAR_HEIGHT_M)."""
-        q = self.data.qpos
-        return (float(q[0]), -float(q[1]), GEAR_HEIGHT_M - float(q[2]))
+        x, y, z = self._qpos[0:3].tolist()
+        return (x, -y, GEAR_HEIGHT_M - z)
 
     def velocity_ned(self) -> tuple[float, float, float]:
         """Body frame origin velocity [m/s] in NED."""
-        v = self.data.qvel
-        return (float(v[0]), -float(v[1]), -float(v[2]))
+        x, y, z = self._qvel[0:3].tolist()
+        return (x, -y, -z)
 
     def quaternion_wxyz(self) -> tuple[float, float, float, float]:
         """Attitude of body FRD in NED: F q F with q the FLU-in-NWU quaternion, F = flip."""
-        q = self.data.qpos
-        w, x, y, z = float(q[3]), float(q[4]), float(q[5]), float(q[6])
+        w, x, y, z = self._qpos[3:7].tolist()
         if w < 0.0:
             w, x, y, z = -w, -x, -y, -z
         return (w, x, -y, -z)
 
     def angular_velocity_frd(self) -> tuple[float, float, float]:
         """Body angular velocity [rad/s] in FRD (MuJoCo's free joint gives it in the body)."""
-        v = self.data.qvel
-        return (float(v[3]), -float(v[4]), -float(v[5]))
+        x, y, z = self._qvel[3:6].tolist()
+        return (x, -y, -z)
 
     def acceleration_ned(self) -> tuple[float, float, float]:
         """Kinematic acceleration [m/s^2] of the body origin in NED (of the last step)."""
-        a = self.data.qacc
-        return (float(a[0]), -float(a[1]), -float(a[2]))
+        x, y, z = self._qacc[0:3].tolist()
+        return (x, -y, -z)
 
     def angular_acceleration_frd(self) -> tuple[float, float, float]:
         """Body angular acceleration [rad/s^2] in FRD (of the last step)."""
-        a = self.data.qacc
-        return (float(a[3]), -float(a[4]), -float(a[5]))
+        x, y, z = self._qacc[3:6].tolist()
+        return (x, -y, -z)
 
     def in_ground_contact(self) -> bool:
         """True if any geom of the vehicle touches the floor."""
