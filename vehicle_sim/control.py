@@ -140,8 +140,36 @@ def thrust_to_attitude(thr_x: float, thr_y: float, thr_z: float, yaw_rad: float
     yy_ = bz * xx - bx * xz
     yz_ = bx * xy - by * xx
     # columns: body x, y, z in NED; the one rotation -> quaternion of the tree (w >= 0)
-    q = matrix_to_quat(np.array([[xx, yx_, bx], [xy, yy_, by], [xz, yz_, bz]]))
-    return (float(q[0]), float(q[1]), float(q[2]), float(q[3])), n
+    try:
+        q = _rotation_to_quat(xx, yx_, bx, xy, yy_, by, xz, yz_, bz)
+    except ZeroDivisionError:  # a degenerate matrix: numpy's inf/NaN semantics
+        qa = matrix_to_quat(np.array([[xx, yx_, bx], [xy, yy_, by], [xz, yz_, bz]]))
+        q = (float(qa[0]), float(qa[1]), float(qa[2]), float(qa[3]))
+    return q, n
+
+
+def _rotation_to_quat(m00: float, m01: float, m02: float, m10: float, m11: float, m12: float,
+                      m20: float, m21: float, m22: float) -> tuple[float, float, float, float]:
+    """Unit quaternion (w >= 0) of a rotation matrix (row-major entries), Shepperd's method: the
+    operations of aerial_interfaces.frames.matrix_to_quat in plain floats (bit-identical, a
+    fraction of the cost of the numpy version)."""
+    tr = m00 + m11 + m22
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = math.sqrt(1.0 + m22 - m00 - m11) * 2
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    if not w >= 0:
+        w, x, y, z = -w, -x, -y, -z
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    return (w / n, x / n, y / n, z / n)
 
 
 class PositionControl:

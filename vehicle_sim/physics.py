@@ -90,8 +90,7 @@ class Physics:
     @property
     def motor_states(self) -> tuple[float, ...]:
         """The six lagged motor states [0..1] (thrust = MAX_THRUST_N * state)."""
-        act = self.data.act
-        return tuple(float(act[i]) for i in range(6))
+        return tuple(self.data.act[0:6].tolist())
 
     def set_arm_targets(self, side: str, positions_rad: Sequence[float]) -> None:
         """Servo targets [rad] of arm ``side`` in URDF joint order, clipped to the joint range.

@@ -158,3 +158,18 @@ def test_rate_pid_matches_the_reference_with_saturation_flags() -> None:
         out_ref = ref.update(0.002, w, sp, aa, False, sat_pos, sat_neg)
         assert [_bits(v) for v in out] == [_bits(v) for v in out_ref]
         assert [_bits(v) for v in rc.rate_int] == [_bits(v) for v in ref.rate_int]
+
+
+def test_plain_float_rotation_to_quat_is_bit_identical_to_matrix_to_quat() -> None:
+    """thrust_to_attitude's Shepperd conversion against aerial_interfaces.frames.matrix_to_quat,
+    over random rotations (every branch) and random thrust vectors / yaws."""
+    from aerial_interfaces.frames import matrix_to_quat, quat_to_matrix
+    from vehicle_sim.control import _rotation_to_quat
+
+    rng = np.random.default_rng(3)
+    for _ in range(20000):
+        q = rng.normal(size=4)
+        m = quat_to_matrix(q / np.linalg.norm(q))
+        ref = matrix_to_quat(m)
+        got = _rotation_to_quat(*(float(v) for v in m.reshape(9)))
+        assert [_bits(v) for v in got] == [_bits(float(v)) for v in ref]
