@@ -34,6 +34,51 @@ def _level_rows(li, eq_start, eq_stop, set_row, set_level, active, rows):  # pra
 
 
 @njit(cache=True, nogil=True)
+def _merge_duplicate_rows(mm, res, cnt, m, nc):  # pragma: no cover - compiled
+    """Merge the bitwise-identical rows of M = J N_{i-1} (m rows, in place); returns the number
+    of distinct rows.
+
+    Duplicated constraints (e.g. two limits on one joint) give equal rows: M = P A with A the
+    k distinct rows and P (m, k) the 0/1 map of each row to its class (D = P^T P its counts).
+    P D^-1/2 has orthonormal columns, so M and D^1/2 A have the same singular values and right
+    singular vectors, and M^+ r = (D^1/2 A)^+ (D^-1/2 P^T r): the damped inversion of eq. 6-8 is
+    unchanged (same singular values, same rank, same projector N_i) with row a_j scaled by
+    sqrt(c_j) and its residual the sum over the class divided by sqrt(c_j). The level then
+    often has full row rank again (the Cholesky path instead of an SVD).
+    """
+    k = 0
+    for i in range(m):
+        dup = -1
+        for j in range(k):
+            same = True
+            for c in range(nc):
+                if mm[j, c] != mm[i, c]:
+                    same = False
+                    break
+            if same:
+                dup = j
+                break
+        if dup >= 0:
+            res[dup] += res[i]
+            cnt[dup] += 1.0
+        else:
+            if k != i:
+                for c in range(nc):
+                    mm[k, c] = mm[i, c]
+                res[k] = res[i]
+            cnt[k] = 1.0
+            k += 1
+    if k < m:
+        for j in range(k):
+            if cnt[j] > 1.0:
+                sc = np.sqrt(cnt[j])
+                for c in range(nc):
+                    mm[j, c] *= sc
+                res[j] /= sc
+    return k
+
+
+@njit(cache=True, nogil=True)
 def make_workspace(n_rows, nc):  # pragma: no cover - compiled
     """Scratch arrays of the recursion, allocated once per step."""
     return (np.empty(n_rows, dtype=np.int64), np.empty((n_rows, nc)), np.empty(n_rows),
@@ -91,6 +136,8 @@ def solve_mode_ws(
                     for k in range(nc):
                         acc += jt[r, k] * proj[j, k]
                     mm[i, j] = acc
+        if m > 1:
+            m = _merge_duplicate_rows(mm, res, t, m, nc)
         fast = False
         if m + rank_total <= nc:
             for i in range(m):  # G = M M^T

@@ -156,3 +156,29 @@ def test_wrong_configuration_is_rejected_as_before():
     other = AerialConfiguration()
     with pytest.raises(TaskError, match="field 'config'"):
         solver.step(other, np.zeros(2))
+
+
+def test_duplicated_rows_merge_like_the_reference():
+    """Levels with bitwise-equal rows (limits on one joint with other margins, as in the
+    scaling benchmark) are merged before the inversion (``_kernels._merge_duplicate_rows``):
+    the compiled recursion still equals the numpy SVD reference on every mode tried."""
+    from companion.tpik.problem import build_problem
+    from companion.tpik.reference import solve_mode_numpy
+    from companion.tpik.solver import solve_mode
+
+    config = AerialConfiguration()
+    tasks = aerial_case1(config, config.nominal_state())
+    for i, joint in enumerate(["left_elbow_pitch", "left_elbow_pitch", "right_shoulder_pitch"]):
+        tasks.append(JointLimitTask(config, joint, name=f"dup{i}", priority=1,
+                                    safety_margin_rad=math.radians(3.0 + i)))
+    h = Hierarchy(config.make_system(), tasks, weights={"base": 4.0})
+    rng = np.random.default_rng(8)
+    for _ in range(10):
+        config.update(config.random_state(rng, margin_rad=0.1))
+        problem = build_problem(h, config, rng.normal(0.0, 0.05, 2))
+        for _ in range(12):
+            active = rng.random(h.q) < 0.6
+            np.testing.assert_allclose(
+                solve_mode(problem, active), solve_mode_numpy(problem, active), rtol=1e-9,
+                atol=1e-10,
+            )
