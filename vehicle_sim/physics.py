@@ -49,6 +49,9 @@ class Physics:
         mujoco.mj_forward(self.model, self.data)
         # Motor commands are clipped to [0, 1] and copied to ctrl before each step.
         self._u = [0.0] * 6
+        #: simulated time [s] (MjData.time, refreshed by step(): a plain attribute, as it is read
+        #: a few thousand times per simulated second)
+        self.time_s = float(self.data.time)
         # numpy views of the MjData buffers (fixed for the life of self.data): one attribute
         # lookup and one slice .tolist() per state read instead of a pybind getter per element
         self._qpos = self.data.qpos
@@ -59,10 +62,6 @@ class Physics:
         self._motor_slice = (slice(m[0], m[0] + 6) if m == list(range(m[0], m[0] + 6))
                              else None)
 
-    @property
-    def time_s(self) -> float:
-        """Simulated time [s]."""
-        return float(self.data.time)
 
     @property
     def total_mass_kg(self) -> float:
@@ -131,6 +130,7 @@ class Physics:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps with the current commands."""
         mujoco.mj_step(self.model, self.data, n)
+        self.time_s = float(self.data.time)
 
     # --- state in NED / FRD (plain floats) ---
     def position_ned(self) -> tuple[float, float, float]:

@@ -138,13 +138,14 @@ class VehicleSim:
         self._batt_override: float | None = None
         self._imu_cache: tuple[float, ImuReading] | None = None
         self._was_landed = True
+        self._estimate_cache: EstimateState | None = None  # estimate() of the current tick
         self._control_tick()  # initial estimate and commander state at t = 0
 
     # ------------------------------------------------------------- stepping
     @property
     def time_s(self) -> float:
         """Simulated time [s]."""
-        return float(self.physics.data.time)
+        return self.physics.time_s
 
     @property
     def physics_rate_hz(self) -> float:
@@ -172,6 +173,7 @@ class VehicleSim:
     def _control_tick(self) -> None:
         """One 500 Hz tick: estimator, (position, commander), (attitude), rate, allocation."""
         ph = self.physics
+        self._estimate_cache = None  # the estimator moves on below
         q_true = ph.quaternion_wxyz()
         w_true = ph.angular_velocity_frd()
         est = self._est
@@ -287,11 +289,19 @@ class VehicleSim:
         return r
 
     def estimate(self) -> EstimateState:
-        """The autopilot's state estimate (what LOCAL_POSITION_NED / ATTITUDE report)."""
+        """The autopilot's state estimate (what LOCAL_POSITION_NED / ATTITUDE report).
+
+        The estimator moves only in the 500 Hz tick, so the (frozen) state is built once per tick
+        however many telemetry messages read it."""
+        cached = self._estimate_cache
+        if cached is not None:
+            return cached
         e = self._est
-        return EstimateState(tuple(e.position_ned), tuple(e.velocity_ned),  # type: ignore[arg-type]
-                             tuple(e.quaternion_wxyz),  # type: ignore[arg-type]
-                             tuple(e.angular_velocity_frd))  # type: ignore[arg-type]
+        cached = EstimateState(tuple(e.position_ned), tuple(e.velocity_ned),  # type: ignore[arg-type]
+                               tuple(e.quaternion_wxyz),  # type: ignore[arg-type]
+                               tuple(e.angular_velocity_frd))  # type: ignore[arg-type]
+        self._estimate_cache = cached
+        return cached
 
     @property
     def vision_fused(self) -> bool:
