@@ -15,6 +15,7 @@ tests/vehicle_sim/test_mavlink_pack.py compares the bytes with pymavlink's for e
 
 from __future__ import annotations
 
+import operator
 import struct
 
 from pymavlink.dialects.v20 import common as mavlink
@@ -58,10 +59,13 @@ def _crc16(buf: bytes) -> int:
 class _Spec:
     """What packing one message class needs: its wire-order fields and precompiled structs."""
 
-    __slots__ = ("fields", "payload", "crc_extra", "id_lo", "id_hi")
+    __slots__ = ("get", "arrays", "payload", "crc_extra", "id_lo", "id_hi")
 
     def __init__(self, cls: type) -> None:
-        self.fields = tuple(zip(cls.ordered_fieldnames, cls.array_lengths, strict=True))
+        #: the field values in wire order, one C call
+        self.get = operator.attrgetter(*cls.ordered_fieldnames)
+        #: (wire index, length) of the array fields (flattened, elements 0..n-1 as pymavlink)
+        self.arrays = tuple((i, n) for i, n in enumerate(cls.array_lengths) if n)
         self.payload = cls.unpacker
         self.crc_extra = bytes((cls.crc_extra,))
         self.id_lo = cls.id & 0xFFFF
@@ -93,14 +97,17 @@ def pack_unsigned(msg: mavlink.MAVLink_message, seq: int, src_system: int,
     short array, KeyError if the message is not :func:`fast_packable`).
     """
     spec = _SPECS[type(msg)]
-    values: list = []
-    d = msg.__dict__
-    for name, n in spec.fields:
-        v = d[name]
-        if n:
-            values.extend([v[i] for i in range(n)])  # as pymavlink: elements 0..n-1
-        else:
-            values.append(v)
+    values = spec.get(msg)
+    if spec.arrays:
+        flat: list = []
+        start = 0
+        for i, n in spec.arrays:
+            flat.extend(values[start:i])
+            v = values[i]
+            flat.extend([v[k] for k in range(n)])  # as pymavlink: elements 0..n-1
+            start = i + 1
+        flat.extend(values[start:])
+        values = flat
     payload = spec.payload.pack(*values)
     # MAVLink 2 truncates trailing zero bytes of the payload, keeping at least one
     payload = payload.rstrip(b"\x00") or payload[:1]
