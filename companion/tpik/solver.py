@@ -17,8 +17,9 @@ Build and solve are kept apart:
 
 Modules: ``hierarchy`` (:class:`Hierarchy`), ``problem`` (:class:`Problem`,
 :func:`build_problem`), ``solution`` (:class:`Solution`, :class:`TaskResult`), ``reference``
-(the numpy recursion and mode selection), and this one: the compiled step (``_kernels``) and the
-stateful :class:`Solver`. The recursion is described in ``companion.tpik.reference``.
+(the numpy recursion and mode selection), ``_fused`` (one compiled call per step: every library
+task's evaluation and the solver together), and this one: the compiled step (``_kernels``) and
+the stateful :class:`Solver`. The recursion is described in ``companion.tpik.reference``.
 
 Set-based tasks (Fig. 1)
 ------------------------
@@ -90,6 +91,11 @@ def solve_mode(problem: Problem, active: NDArray[np.bool_]) -> NDArray[np.float6
 
 class Solver:
     """Stateful set-based TPIK solver: keeps the previous active set for warm starts.
+
+    Args:
+        hierarchy: the hierarchy to solve.
+        fused: step hierarchies of library tasks with one compiled call (``_fused``); False
+            evaluates every task through its ``evaluate`` (the same numbers; for the tests).
 
     Attributes:
         mode_switches: total number of set-based task activations plus deactivations between
