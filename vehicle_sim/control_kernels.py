@@ -19,7 +19,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["rate_pid", "allocate_hexa", "rate_pid_allocate", "RATE_INT_ERROR_SCALE"]
+__all__ = ["rate_pid", "allocate_hexa", "rate_pid_allocate", "warm_up", "RATE_INT_ERROR_SCALE"]
 
 #: PX4 RateControl: the integrator gain fades out with (e / 400 deg/s)^2 [rad/s]
 RATE_INT_ERROR_SCALE = math.radians(400.0)
@@ -179,3 +179,16 @@ def rate_pid_allocate(dt_s, w0, w1, w2, sp0, sp1, sp2, aa0, aa1, aa2, landed, ga
     r, p, y = rate_pid(dt_s, w0, w1, w2, sp0, sp1, sp2, aa0, aa1, aa2, landed, gains, rate_int,
                        sat)
     return allocate_hexa(r, p, y, thrust, mix, mix_norm_sq, u, achieved)
+
+
+def warm_up() -> None:
+    """Load (from numba's on-disk cache, or compile) the kernels now, with the argument types
+    VehicleSim passes, so the first armed 500 Hz tick does not stall for it (a fresh process
+    would otherwise pause ~1 s at arming while MAVLink streams stop). Cheap once loaded."""
+    gains = np.zeros((3, 4))
+    mix = np.zeros((3, 6))
+    norms = np.ones(3)
+    rate_pid_allocate(0.002, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, True, gains,
+                      np.zeros(3), 0, 0.0, mix, norms, np.zeros(6), np.zeros(3))
+    rate_pid(0.002, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, True, gains, np.zeros(3), 0)
+    allocate_hexa(0.0, 0.0, 0.0, 0.0, mix, norms, np.zeros(6), np.zeros(3))

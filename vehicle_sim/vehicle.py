@@ -24,7 +24,7 @@ from vehicle_sim.control import (
     thrust_to_attitude,
     yaw_of,
 )
-from vehicle_sim.control_kernels import rate_pid_allocate
+from vehicle_sim.control_kernels import rate_pid_allocate, warm_up
 from vehicle_sim.params import ParamStore
 from vehicle_sim.physics import ARM_SIDES, Physics
 from vehicle_sim.sensors import Estimator, Imu, ImuReading, NoiseSource
@@ -109,6 +109,7 @@ class VehicleSim:
                 < 1e-9):
             raise ValueError(
                 f"physics_rate_hz must be >= 1000 and a multiple of {RATE_LOOP_HZ}, got {rate!r}")
+        warm_up()  # the compiled rate loop, loaded before the first armed tick needs it
         self.params = params if params is not None else ParamStore()
         self.physics = Physics(rate)
         noise = NoiseSource(np.random.default_rng(seed))
