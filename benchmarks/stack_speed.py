@@ -21,7 +21,7 @@ Prints ONE JSON object (each run, and the medians); exit code 0 when every run s
 the criterion.
 
     .venv/bin/python benchmarks/stack_speed.py [--speed max|K] [--runs 3] [--no-lockstep]
-        [--mission missions/aerial_case1.yaml]
+        [--mission missions/aerial_case1.yaml] [--seed N --workdir DIR]
 """
 
 from __future__ import annotations
@@ -76,14 +76,16 @@ def _children(pid: int) -> list[int]:
         return []
 
 
-def one_run(mission: Path, speed: str, workdir: Path, k: int, fraction: float, lockstep: bool = True) -> dict[str, Any]:
+def one_run(mission: Path, speed: str, workdir: Path, k: int, fraction: float, lockstep: bool = True,
+            seed: int | None = None) -> dict[str, Any]:
     from companion.flightlog import read_log
 
     log_path = workdir / f"run{k}.mcap"
     exe = Path(sys.executable).with_name("companion")
     wall0 = time.monotonic()
     proc = subprocess.Popen([str(exe), "sim", str(mission), "--speed", str(speed), "--no-live", "--log", str(log_path),
-                             "--lockstep" if lockstep else "--no-lockstep"],
+                             "--lockstep" if lockstep else "--no-lockstep",
+                             *([] if seed is None else ["--seed", str(seed)])],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
     cpu: dict[str, float] = {}
     while proc.poll() is None:
@@ -141,13 +143,17 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--mission", type=Path, default=REPO / "missions" / "aerial_case1.yaml")
     ap.add_argument("--workdir", type=Path, default=None, help="keep the logs here")
+    ap.add_argument("--seed", type=int, default=None,
+                    help="the mission's seed (companion sim --seed; default: the mission's own): with "
+                         "--workdir, a run's log can be compared byte for byte with another flight's")
     ap.add_argument("--fraction", type=float, default=1.0 / 3.0,
                     help="criterion: the run's wall time <= this fraction of its sim time (issue 5: 1/3 at speed 4)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         workdir = args.workdir or Path(tmp)
         workdir.mkdir(parents=True, exist_ok=True)
-        runs = [one_run(args.mission, args.speed, workdir, k, args.fraction, args.lockstep) for k in range(args.runs)]
+        runs = [one_run(args.mission, args.speed, workdir, k, args.fraction, args.lockstep, args.seed)
+                for k in range(args.runs)]
     ok = [r for r in runs if "sim_s" in r]
     med = {}
     if ok:
