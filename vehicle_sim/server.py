@@ -357,11 +357,15 @@ class SimServer:
         )
         # lockstep: the clock and mocap are never dropped under congestion (a peer waits for
         # what a tick announces; a dropped sample would hold it until the peer timeout)
-        pub_opts = {"congestion_control": zenoh.CongestionControl.BLOCK} if cfg.lockstep else {}
+        # express: sent at once, not held for a batch (every peer waits for the tick's sample)
+        pub_opts = ({"congestion_control": zenoh.CongestionControl.BLOCK, "express": True}
+                    if cfg.lockstep else {})
         self._clock_pub = self._session.declare_publisher(self.keys.clock, **pub_opts)
         if cfg.lockstep:
             self._subscribers.append(
-                self._session.declare_subscriber(self.keys.clock_ack("*"), self._on_clock_ack))
+                # indirect=False: on Zenoh's receive thread (it only decodes, records, wakes)
+                self._session.declare_subscriber(
+                    self.keys.clock_ack("*"), zenoh.handlers.Callback(self._on_clock_ack, indirect=False)))
             self._subscribers.append(self._session.liveliness().declare_subscriber(
                 liveliness_pattern(cfg.namespace), self._on_liveliness, history=True))
         self._mocap_pub = self._session.declare_publisher(self.keys.mocap_pose, **pub_opts)
@@ -387,22 +391,35 @@ class SimServer:
                 self._accept_arm_payload(side, key, sample.payload.to_bytes())
 
     def _accept_arm_payload(self, side: str, key: str, payload: bytes) -> None:
-        if self.config.lockstep:  # the newest seq drained, valid or not (the barrier waits for it)
-            try:
-                seq = decode_json_object(payload, key).get("seq")
-            except Exception:  # PayloadError (a hostile payload names no seq)
-                seq = None
-            if isinstance(seq, int) and not isinstance(seq, bool):
-                self._arm_seq[side] = max(seq, self._arm_seq.get(side, seq))
+        # one JSON parse per valid state (the state's own seq); only a refused payload is parsed
+        # again, for the seq it may still name
         try:
-            positions = decode_arm_state(payload, key)
+            state = decode_state(payload, key)
         except Exception as exc:  # PayloadError, or anything else: a bad sample never stops the loop
+            if self.config.lockstep:
+                self._note_arm_seq(side, self._payload_seq(payload, key))
             self.drops.drop("arm_state", exc)
             with self._arm_lock:
                 self.counters["arm_states_dropped"] += 1
             return
+        if self.config.lockstep:  # the newest seq drained, valid or not (the barrier waits for it)
+            self._note_arm_seq(side, state.seq)
+        positions = [float(v) for v in state.position_rad]
         with self._arm_lock:
             self._arm_targets[side] = positions
+
+    @staticmethod
+    def _payload_seq(payload: bytes, key: str) -> int | None:
+        """The ``seq`` a refused arm-state payload names, None when it names none."""
+        try:
+            seq = decode_json_object(payload, key).get("seq")
+        except Exception:  # PayloadError (a hostile payload names no seq)
+            return None
+        return seq if isinstance(seq, int) and not isinstance(seq, bool) else None
+
+    def _note_arm_seq(self, side: str, seq: int | None) -> None:
+        if seq is not None:
+            self._arm_seq[side] = max(seq, self._arm_seq.get(side, seq))
 
     def _apply_arm_targets(self) -> None:
         with self._arm_lock:
