@@ -57,13 +57,14 @@ FALLBACK = -100
 @njit(cache=True, nogil=True)
 def fused_step_kernel(
     L: Any, ints: Any, plan_i: Any, plan_f: Any, forbidden: Any, rv: Any, omega: Any, zu: Any,
-    out: Any, prev: Any, active: Any, held_checks: Any, step: Any,
+    out: Any, prev: Any, active: Any, held_checks: Any, step: Any, locked: Any,
 ) -> Any:  # numba types the arguments from the call site  # pragma: no cover - compiled; covered through Solver.step (tests/tpik/test_fused.py)
     """Evaluate every task of the plan and solve the step (``_kernels.step_fused``).
 
     ``out`` (fresh per step) receives [jacobian (n_rows * n), efv, set_value (q), buf]. Returns
     the hierarchy solves, or :data:`FALLBACK` (a task needs its numpy path, or the evaluation
-    is rejected: the generic path then raises the error naming the task).
+    is rejected: the generic path then raises the error naming the task). ``locked``: the tasks
+    of ``prev`` within their minimum dwell, not tested for deactivation (paper, section 2).
     """
     n_frames, nv, n_o, n_dmap, n_efv = ints[0], ints[1], ints[2], ints[3], ints[4]
     static_i = ints[ints[5] : ints[6]]
@@ -150,7 +151,7 @@ def fused_step_kernel(
             efv[p[11] + i] = value[i]
     n_solves = step_fused(
         jac, efv, set_value, zu, L[_GAIN], forbidden, static_i, static_f, buf, prev, active,
-        held_checks, step,
+        held_checks, step, locked,
     )
     return FALLBACK if n_solves < 0 else n_solves
 
@@ -324,9 +325,10 @@ class FusedStep:
 
     def run(
         self, zu: NDArray[np.float64], prev: NDArray[np.bool_], active: NDArray[np.bool_],
-        held_checks: int, step: int,
+        held_checks: int, step: int, locked: NDArray[np.bool_],
     ) -> tuple[int, NDArray[np.float64]] | None:
-        """One step (kinematics already updated); (solves or -status, out), or None: generic."""
+        """One step (kinematics already updated); (solves or -status, out), or None: generic.
+        ``locked``: tasks of ``prev`` not tested for deactivation (the minimum dwell)."""
         config = self.config
         cstep = config._step
         for t in self.referenced:
@@ -344,7 +346,7 @@ class FusedStep:
         status = fused_step_kernel(
             self._list, self._ints, self.plan_i, self.plan_f, self._forbidden,
             config.vehicle_rotation, config.vehicle_angular_map, zu, out, prev, active,
-            held_checks, step,
+            held_checks, step, locked,
         )
         if status == FALLBACK:
             return None

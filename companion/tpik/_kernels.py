@@ -243,11 +243,17 @@ def solve_mode_ws(
 def select_mode_kernel(
     jt, rhs, eq_start, eq_stop, set_row, set_level, active, w_isqrt, thr, lam, rtol,
     jset, rate_u, side, cone_tol, held, release_upper, release_lower, held_checks, step,
+    locked,
 ):  # pragma: no cover - compiled; covered through solver.select_mode
     """Active-set mode selection (in place on ``active``); returns (zeta_c, solves).
 
-    ``held_checks`` >= 0: at most that many held tasks (active at the previous step) are tested
-    for deactivation, taken in turn by ``step``; -1 tests them all.
+    Deactivation (paper, section 2, after Moe et al. 2016): an active task is dropped when the
+    solution (6) of the mode without it is valid; a ``held`` task (active at the previous step)
+    also needs an inward rate of at least its release rate (``release_upper`` /
+    ``release_lower``; 0 is the paper's rule: an outward rate <= 0). ``held_checks`` >= 0: at
+    most that many held tasks are tested for deactivation, taken in turn by ``step``; -1 tests
+    them all. ``locked`` tasks (held ones still within their minimum dwell) are not tested for
+    deactivation at all; activation is never delayed.
     """
     q = side.size
     ws = make_workspace(jt.shape[0], jt.shape[1])
@@ -293,6 +299,9 @@ def select_mode_kernel(
                 if held[k] and active[k]:
                     testable[k] = (pos - first) % n_held < held_checks
                     pos += 1
+    for k in range(q):  # the minimum dwell
+        if locked[k]:
+            testable[k] = False
     dropped = True
     while dropped:
         dropped = False
@@ -470,9 +479,10 @@ def prepare_fused(
 
 
 @njit(cache=True, nogil=True)
-def select_fused(buf, active, held, static_i, static_f, held_checks, step):  # pragma: no cover
+def select_fused(buf, active, held, static_i, static_f, held_checks, step, locked):  # pragma: no cover
     """Mode selection, velocity limit and zeta of one step, in buf; returns the number of
-    hierarchy solves, or -1 if the solution is not finite."""
+    hierarchy solves, or -1 if the solution is not finite. ``locked``: tasks not tested for
+    deactivation (the minimum dwell, see select_mode_kernel)."""
     (n_rows, n, nc, nu, q, eq_start, eq_stop, set_row, set_level, eq_rows, ctrl, unc,
      ls, la, ua, us, gain, rel_up, rel_lo, w_isqrt, inv_vmax,
      jt, rhs, side, rate_u, jsetc, zeta, zc_out, scale) = _unpack(static_i, static_f, buf)
@@ -482,7 +492,7 @@ def select_fused(buf, active, held, static_i, static_f, held_checks, step):  # p
     zc, n_solves = select_mode_kernel(
         jt, rhs, eq_start, eq_stop, set_row, set_level, active, w_isqrt,
         static_f[0], static_f[1], static_f[2], jsetc, rate_u, side_i, static_f[3], held,
-        rel_up, rel_lo, held_checks, step,
+        rel_up, rel_lo, held_checks, step, locked,
     )
     for j in range(nc):
         if not np.isfinite(zc[j]):
@@ -506,11 +516,12 @@ def select_fused(buf, active, held, static_i, static_f, held_checks, step):  # p
 @njit(cache=True, nogil=True)
 def step_fused(
     jac, efv, set_value, zu, gain_eq, forbidden, static_i, static_f, buf, prev, active,
-    held_checks, step,
+    held_checks, step, locked,
 ):  # pragma: no cover - compiled; covered through solver.Solver.step
     """One whole step: prepare, warm start from ``prev`` (candidates only), mode selection,
     velocity limit; ``active`` receives the mode and the last buffer slot the number of mode
-    switches against ``prev``. Returns the hierarchy solves, or minus a status (1-4 of
+    switches against ``prev``. ``locked``: tasks of ``prev`` within their minimum dwell, not
+    tested for deactivation. Returns the hierarchy solves, or minus a status (1-4 of
     prepare_fused, 5 a non-finite solution)."""
     status = prepare_fused(jac, efv, set_value, zu, gain_eq, forbidden, static_i, static_f, buf)
     if status != 0:
@@ -521,7 +532,7 @@ def step_fused(
     for k in range(q):
         active[k] = prev[k] and buf[side0 + k] != 0.0
     held = active.copy()
-    n_solves = select_fused(buf, active, held, static_i, static_f, held_checks, step)
+    n_solves = select_fused(buf, active, held, static_i, static_f, held_checks, step, locked)
     if n_solves < 0:
         return -5
     switches = 0

@@ -43,11 +43,19 @@ class Hierarchy:
         damping_threshold: singular values below this are damped; above it the inversion is
             exact. Default 0.1.
         cone_tol: tolerance of the tangent-cone test, in task units per second. Default 1e-9.
-        release_fraction: deactivation hysteresis across steps. A task active at the previous
-            step is deactivated only if, without it, it moves inward at least at
-            release_fraction * gain * (width of its activation band), the rate its own active
-            mode has at the activation threshold (Moe et al.'s extended tangent cone). 0 gives
-            the plain tangent cone. Default 0.5.
+        release_fraction: extra deactivation hysteresis across steps. A task active at the
+            previous step is deactivated only if, without it, it moves inward at least at
+            release_fraction * gain * (width of its activation band). 0 is the paper's rule
+            (section 2, after Moe et al. 2016): released as soon as the solution (6) without it
+            pushes its value toward the valid set (outward rate <= 0). Default 0.01, a margin of
+            1 % of the task's own rate at the activation threshold: with 0 a task resting on its
+            safety threshold with a free rate of about zero (a degenerate equilibrium) toggled
+            every dwell (a movo_case1 variant: 89 switches of one wall in 35 s; with 0.01 one).
+            (Before issue 13 the default was 0.5, half the rate of the task's own active mode.)
+        release_dwell: minimum dwell against chattering, in steps: a task is not tested for
+            deactivation before it has been active this many consecutive steps (it is
+            activated whenever the tangent cone requires it, and released at once when it is no
+            longer a candidate). Default 5 (50 ms at 100 Hz); 1 tests it from the next step.
         release_checks: how many of the tasks active at the previous step are tested for
             deactivation per step, in turn (each test is one hierarchy solve); None tests all
             of them every step. Keeping a task active a few steps longer is always safe; tasks
@@ -68,8 +76,9 @@ class Hierarchy:
         damping_threshold: float = 0.1,
         cone_tol: float = 1e-9,
         max_velocity: float | ArrayLike | None = None,
-        release_fraction: float = 0.5,
+        release_fraction: float = 0.01,
         release_checks: int | None = 1,
+        release_dwell: int = 5,
     ) -> None:
         self.system = system
         tasks = tuple(tasks)
@@ -227,6 +236,11 @@ class Hierarchy:
             )
         else:
             self.release_checks = int(release_checks)
+        if isinstance(release_dwell, bool) or not isinstance(release_dwell, int) or release_dwell < 1:
+            raise TaskError(
+                f"hierarchy: field 'release_dwell' must be a positive integer, got {release_dwell!r}"
+            )
+        self.release_dwell = int(release_dwell)
         with np.errstate(invalid="ignore"):
             up_band = np.nan_to_num(self._upper_safety - self._upper_activation, posinf=0.0)
             lo_band = np.nan_to_num(self._lower_activation - self._lower_safety, posinf=0.0)

@@ -130,11 +130,21 @@ def solve_mode_numpy(problem: Problem, active: NDArray[np.bool_]) -> NDArray[np.
 
 
 def select_mode_numpy(
-    problem: Problem, active: NDArray[np.bool_], held: NDArray[np.bool_] | None = None
+    problem: Problem, active: NDArray[np.bool_], held: NDArray[np.bool_] | None = None,
+    locked: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.float64], int]:
-    """Active-set mode selection, numpy reference of the compiled kernel (same contract)."""
+    """Active-set mode selection, numpy reference of the compiled kernel (same contract).
+
+    Deactivation is the paper's (section 2, after Moe et al. 2016): an active task is dropped
+    when the solution (6) of the mode without it is valid; a ``held`` one (active at the
+    previous step) also needs an inward rate of at least its release rate (0 with
+    ``release_fraction`` = 0: an outward rate <= 0). ``locked``: tasks never tested for
+    deactivation (held ones within their minimum dwell, ``release_dwell``).
+    """
     if held is None:
         held = np.zeros_like(active)
+    if locked is None:
+        locked = np.zeros_like(active)
     h = problem.hierarchy
     cand = problem.set_side != 0
     n_cand = int(np.count_nonzero(cand))
@@ -163,7 +173,7 @@ def select_mode_numpy(
     dropped = True
     while dropped:
         dropped = False
-        for k in np.flatnonzero(active):
+        for k in np.flatnonzero(active & ~locked):
             active[k] = False
             zk = solve_mode_numpy(problem, active)
             n_solves += 1

@@ -38,11 +38,15 @@ happen only before the first valid mode and drops only after, so the number of h
 is bounded by about (number of candidates)^2. In steady state (the warm start is valid) a step
 costs 1 + min(release_checks, active tasks) solves: the tasks active at the previous step are
 tested for deactivation ``release_checks`` at a time, in turn.
-Across steps a deactivation has hysteresis: a task that was active at the previous step is
-dropped only if, in the mode without it, it moves inward at least at its release rate
-(``release_fraction`` * gain * activation band width); otherwise a task between its activation
-and safety thresholds can toggle at every step (its active mode pulls it towards the safety
-threshold, the mode without it pushes it back).
+Deactivation follows the paper (section 2, after Moe et al. 2016): a task is removed when the
+solution (6) of the mode without it pushes its value toward the valid set (outward rate <= 0).
+Two small hysteresis terms keep it from chattering: a minimum dwell (a task is not tested for
+deactivation before it has been active ``release_dwell`` consecutive steps; otherwise a task
+between its activation and safety thresholds can toggle at every step: its active mode pulls it
+towards the safety threshold, the mode without it pushes it back) and a rate margin of
+``release_fraction`` (default 0.01) * gain * band width (inward at least that; otherwise a task
+resting on its threshold with a free rate of about zero toggles every dwell). 0 gives the plain
+tangent cone. Activation is never delayed.
 The tests compare it with the exhaustive search (modes by increasing number of active tasks, first
 valid one) on small q.
 
@@ -108,13 +112,24 @@ class Solver:
         self._fused: FusedStep | None = None
         self._try_fused = bool(fused)  # False: every step through the tasks' evaluate
         self._prev = np.zeros(hierarchy.q, dtype=bool)
+        self._age = np.zeros(hierarchy.q, dtype=np.int64)  # consecutive steps active
         self.mode_switches = 0
         self.steps = 0
 
     def reset(self) -> None:
         self._prev[:] = False
+        self._age[:] = 0
         self.mode_switches = 0
         self.steps = 0
+
+    def _locked(self, prev: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Held tasks still within their minimum dwell (``release_dwell``): not released."""
+        locked: NDArray[np.bool_] = prev & (self._age < self.hierarchy.release_dwell)
+        return locked
+
+    def _advance(self, active: NDArray[np.bool_]) -> None:
+        """Count the consecutive steps each task has been active (the dwell)."""
+        self._age = np.where(active, self._age + 1, 0)
 
     @property
     def active_mask(self) -> NDArray[np.bool_]:
@@ -138,10 +153,11 @@ class Solver:
             else:
                 fs = None  # not the plan's configuration: the generic path (and its errors)
         active = np.empty(h.q, dtype=np.bool_)
+        locked = self._locked(self._prev)
         res = None
         if fs is not None and self._try_fused:
             zu = _zeta_u(h, zeta_u)
-            res = fs.run(zu, self._prev, active, h.release_checks, self.steps)
+            res = fs.run(zu, self._prev, active, h.release_checks, self.steps, locked)
         if res is not None and fs is not None:
             n_solves, out = res
             jac = out[fs._sl_jac].reshape(fs._jac_shape)
@@ -152,12 +168,13 @@ class Solver:
             buf = np.empty(h._buf_size)
             n_solves = step_fused(
                 jac, efv, set_value, zu, h._gain_eq, h._forbidden, h._static_i, h._static_f,
-                buf, self._prev, active, h.release_checks, self.steps,
+                buf, self._prev, active, h.release_checks, self.steps, locked,
             )
         if n_solves < 0:
             _raise_rejected(h, evals, zu, -n_solves)
         self.mode_switches += int(buf[-1])
         self.steps += 1
+        self._advance(active)
         self._prev = active
         problem = Problem(h, evals if callable(evals) else tuple(evals), jac, zu, set_value, buf, efv)
         sol = object.__new__(Solution)  # the frozen dataclass, without 6 frozen setattrs
@@ -171,7 +188,9 @@ class Solver:
         """Mode selection and solution of a built problem.
 
         Args:
-            warm: initial active set (mask over the set-based tasks); default the previous step's.
+            warm: initial active set (mask over the set-based tasks); default the previous step's
+                (then its tasks within their minimum dwell are not tested for deactivation; a
+                given ``warm`` has no dwell).
         """
         h = self.hierarchy
         if problem.hierarchy is not h:
@@ -179,14 +198,17 @@ class Solver:
         start = self._prev if warm is None else np.asarray(warm, dtype=bool)
         buf = problem.buffer
         active = start & (buf[h._buf["side"]] != 0.0)
+        locked = self._locked(start) if warm is None else np.zeros(h.q, dtype=np.bool_)
         n_solves = select_fused(
-            buf, active, active.copy(), h._static_i, h._static_f, h.release_checks, self.steps
+            buf, active, active.copy(), h._static_i, h._static_f, h.release_checks, self.steps,
+            locked & active,
         )
         if n_solves < 0:  # e.g. rates that overflow; never return NaN
             raise TaskError("solver: the solution is not finite (ill-conditioned hierarchy)")
         if h.q:
             self.mode_switches += int(np.count_nonzero(active != self._prev))
         self.steps += 1
+        self._advance(active)
         self._prev = active
         return Solution(
             buf[h._buf["zeta"]], buf[h._buf["zeta_c"]], int(n_solves),
@@ -195,12 +217,15 @@ class Solver:
 
 
 def select_mode(
-    problem: Problem, active: NDArray[np.bool_], held: NDArray[np.bool_] | None = None
+    problem: Problem, active: NDArray[np.bool_], held: NDArray[np.bool_] | None = None,
+    locked: NDArray[np.bool_] | None = None,
 ) -> tuple[NDArray[np.float64], int]:
     """Active-set mode selection, in place on ``active``; returns (zeta_c, hierarchy solves).
 
     ``held``: tasks active at the previous step; deactivating one of them needs an inward rate of
     at least its release rate (hysteresis, see the module docstring). Default none.
+    ``locked``: tasks never tested for deactivation (held ones within their minimum dwell,
+    ``release_dwell``). Default none.
 
     Compiled kernel (``_kernels.select_mode_kernel``) of :func:`select_mode_numpy`.
     """
@@ -210,7 +235,7 @@ def select_mode(
         active, h._w_isqrt, h.damping_threshold, h.damping, h.rank_tol,
         problem.set_jacobian_c, problem.set_rate_u, problem.set_side, h.cone_tol,
         np.zeros_like(active) if held is None else held, h._release_upper, h._release_lower,
-        -1, 0,
+        -1, 0, np.zeros_like(active) if locked is None else np.asarray(locked, dtype=np.bool_),
     )
     return zc, int(n_solves)
 

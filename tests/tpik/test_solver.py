@@ -689,6 +689,15 @@ def test_compiled_kernels_equal_the_numpy_reference(seed):
             assert n1 == n2
             np.testing.assert_allclose(z1, z2, atol=1e-11)
             assert is_valid_mode(p, a1)[0]
+            # and a minimum dwell: locked held tasks are never tested for deactivation
+            locked = held & (rng.random(h.q) < 0.5)
+            a1, a2 = held.copy(), held.copy()
+            z1, n1 = select_mode(p, a1, held, locked)
+            z2, n2 = select_mode_numpy(p, a2, held, locked)
+            np.testing.assert_array_equal(a1, a2)
+            assert n1 == n2
+            np.testing.assert_allclose(z1, z2, atol=1e-11)
+            assert a1[locked].all() and is_valid_mode(p, a1)[0]
     # singular and rank-deficient levels (the SVD path) and the fast path side by side
     system = MultiRobotSystem([Agent("a", 6)])
     row = rng.standard_normal(6)
@@ -710,6 +719,8 @@ def test_bad_solver_settings_are_named():
     task = LinearTask("t", np.eye(2), desired=[0, 0], value_agents=["a"])
     cases = [
         ({"release_checks": 0}, "hierarchy: field 'release_checks' must be a positive integer or None, got 0"),
+        ({"release_dwell": 0}, "hierarchy: field 'release_dwell' must be a positive integer, got 0"),
+        ({"release_fraction": -0.1}, "hierarchy: field 'release_fraction' must be a finite number >= 0, got -0.1"),
         ({"damping": -1.0}, "hierarchy: field 'damping' must be a finite number >= 0, got -1.0"),
         ({"damping_threshold": 1e-9}, "hierarchy: field 'damping_threshold' (1e-09) must exceed 'rank_tol' (1e-08)"),
         ({"max_velocity": [1.0, -1.0]}, "hierarchy: field 'max_velocity' must be finite and > 0 for each of the 2 controlled variables, got [1.0, -1.0]"),
@@ -744,3 +755,54 @@ def test_release_checks_trade_solves_for_a_later_release():
         results[checks] = (np.mean(solves), solver.mode_switches)
     assert results[1][0] < results[None][0]
     assert results[1][1] <= results[None][1] + 2
+
+
+def _release_step(fraction, dwell, inward_rate):
+    """The step at which a limit activated at step 0 (pushed outward) is released once the goal
+    turns to pull it inward at ``inward_rate`` (its free rate in the mode without it), or None."""
+    system = MultiRobotSystem([Agent("a", 3)])
+    lim = LinearSetTask("lim", [1.0, 0.0, 0.0], bounds=BOUNDS, gain=2.0, value_agents=["a"])
+    goal = LinearTask("goal", [[1.0, 1.0, 0.0]], desired=[10.0], value_agents=["a"])
+    solver = Solver(Hierarchy(system, [lim, goal], release_fraction=fraction, release_dwell=dwell))
+    x = np.array([0.9, 0.0, 0.0])
+    assert solver.step(x).active == ("lim",)
+    # minimum-norm solution of [1 1 0] zeta = goal rate: the limit's free rate is half of it
+    goal.desired = np.array([0.9 - 2.0 * inward_rate])
+    for k in range(1, 20):
+        if solver.step(x).active == ():
+            assert solver.mode_switches == 2
+            return k
+    return None
+
+
+def test_the_paper_release_rule_with_a_minimum_dwell():
+    """Paper, section 2 (after Moe et al. 2016): a held task is released as soon as the solution
+    (6) without it moves it toward the valid set, here after ``release_dwell`` consecutive
+    active steps; release_fraction adds a margin of fraction * gain * band width on that rate."""
+    assert _release_step(0.0, 5, 0.5) == 5  # active at steps 0-4, tested and released at 5
+    assert _release_step(0.0, 1, 0.5) == 1  # no dwell: released at the first step it may be
+    assert _release_step(0.01, 5, 0.5) == 5  # the default margin, 0.01 * 2 * 0.2 = 0.004
+    # a free rate of -0.002: inward, released by the plain rule, held inside the 0.004 margin
+    assert _release_step(0.0, 5, 0.002) == 5
+    assert _release_step(0.01, 5, 0.002) is None
+    assert _release_step(0.5, 1, 0.1) is None  # the former default: 0.5 * 2 * 0.2 = 0.2
+    h = Hierarchy(MultiRobotSystem([Agent("a", 1)]), [LinearTask("t", [[1.0]], desired=[0], value_agents=["a"])])
+    assert (h.release_fraction, h.release_dwell) == (0.01, 5)
+
+
+def test_a_locked_task_that_leaves_the_candidates_is_released_at_once():
+    """The dwell only delays the release test of a candidate; a task whose value is back inside
+    its activation threshold is no longer a candidate and is inactive at that step."""
+    system = MultiRobotSystem([Agent("a", 3)])
+    lim = LinearSetTask("lim", [1.0, 0.0, 0.0], bounds=BOUNDS, gain=2.0, value_agents=["a"])
+    goal = LinearTask("goal", [[1.0, 1.0, 0.0]], desired=[10.0], value_agents=["a"])
+    solver = Solver(Hierarchy(system, [lim, goal], release_dwell=50))
+    assert solver.step(np.array([0.9, 0.0, 0.0])).active == ("lim",)
+    sol = solver.step(np.array([0.5, 0.0, 0.0]))
+    assert sol.candidates == () and sol.active == ()
+    # and the fused-free path (solve on a built problem) keeps the same dwell
+    solver.reset()
+    solver.step(np.array([0.9, 0.0, 0.0]))
+    goal.desired = np.array([-10.0])
+    assert solver.solve(build_problem(solver.hierarchy, np.array([0.9, 0.0, 0.0]))).active == ("lim",)
+    assert solver.solve(build_problem(solver.hierarchy, np.array([0.9, 0.0, 0.0])), warm=np.ones(1, bool)).active == ()
