@@ -287,14 +287,10 @@ class ArmEmulator:
         # one subscriber for both arms' commands: Zenoh runs each subscriber's callbacks on a Python
         # thread of its own, and the companion sends both arms' commands back to back, so one
         # thread wakes once for the pair instead of two threads waking once each
-        # indirect=False: both run on Zenoh's receive thread (no hand-over to a Python thread per
-        # sample; they only decode, queue and notify the loop, which does the work)
         self._subscribers = [
-            session.declare_subscriber(self.keys.arm_command("*"),
-                                       zenoh.handlers.Callback(self._command_callback(), indirect=False))
+            session.declare_subscriber(self.keys.arm_command("*"), self._command_callback())
         ]
-        self._subscribers.append(session.declare_subscriber(
-            self.keys.clock, zenoh.handlers.Callback(self._on_clock, indirect=False)))
+        self._subscribers.append(session.declare_subscriber(self.keys.clock, self._on_clock))
         self._queryable = session.declare_queryable(self.keys.arms_info, self._on_info_query)
         self._drops_queryable = declare_intake_drops_queryable(session, self.keys, ARMS_EMULATOR_PEER, self.drops)
         # BLOCK, not Zenoh's default DROP: a lockstep ack or state dropped under a burst would hold

@@ -157,10 +157,7 @@ class ArmClient:
         # one subscriber for both arms' states ({ns}/arms/*/state): zenoh-python runs each
         # subscriber's callbacks on a thread of its own, and the emulator publishes both arms back
         # to back, so one thread wakes per pair instead of two (fewer GIL hand-overs per step)
-        # indirect=False: run on Zenoh's receive thread (no hand-over to a Python thread per
-        # sample: the callback only decodes and queues)
-        self._declared.append(session.declare_subscriber(
-            self.keys.arm_state("*"), zenoh.handlers.Callback(self._states_callback(), indirect=False)))
+        self._declared.append(session.declare_subscriber(self.keys.arm_state("*"), self._states_callback()))
 
     # ------------------------------------------------------------------ commands
     def send(

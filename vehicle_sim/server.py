@@ -357,15 +357,11 @@ class SimServer:
         )
         # lockstep: the clock and mocap are never dropped under congestion (a peer waits for
         # what a tick announces; a dropped sample would hold it until the peer timeout)
-        # express: sent at once, not held for a batch (every peer waits for the tick's sample)
-        pub_opts = ({"congestion_control": zenoh.CongestionControl.BLOCK, "express": True}
-                    if cfg.lockstep else {})
+        pub_opts = {"congestion_control": zenoh.CongestionControl.BLOCK} if cfg.lockstep else {}
         self._clock_pub = self._session.declare_publisher(self.keys.clock, **pub_opts)
         if cfg.lockstep:
             self._subscribers.append(
-                # indirect=False: on Zenoh's receive thread (it only decodes, records, wakes)
-                self._session.declare_subscriber(
-                    self.keys.clock_ack("*"), zenoh.handlers.Callback(self._on_clock_ack, indirect=False)))
+                self._session.declare_subscriber(self.keys.clock_ack("*"), self._on_clock_ack))
             self._subscribers.append(self._session.liveliness().declare_subscriber(
                 liveliness_pattern(cfg.namespace), self._on_liveliness, history=True))
         self._mocap_pub = self._session.declare_publisher(self.keys.mocap_pose, **pub_opts)

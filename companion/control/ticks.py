@@ -147,10 +147,7 @@ class LockstepTicks:
                                                   congestion_control=zenoh.CongestionControl.BLOCK)
         # last: its callback may run at once, on Zenoh's thread, and reads everything above
         # (declared first, a sample in between raised AttributeError: _last_ack)
-        # indirect=False: the callback runs on Zenoh's receive thread itself, not handed over to
-        # a Python thread of its own (one thread wake-up less per tick; it only queues and
-        # notifies, and re-acks a held tick)
-        self._sub = session.declare_subscriber(keys.clock, zenoh.handlers.Callback(self._on_clock, indirect=False))
+        self._sub = session.declare_subscriber(keys.clock, self._on_clock)
         self._drops_queryable = declare_intake_drops_queryable(session, keys, peer, self.drops)
 
     def announce(self) -> None:
