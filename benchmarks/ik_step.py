@@ -11,7 +11,12 @@
   effector (same circle), an orientation-only FrameTask (position cost 0) for the right one, a
   PostureTask and the ConfigurationLimit; one step = configuration update + solve;
 * scaling: the same hierarchy with q = 12, 24, 48, 96 set-based tasks (duplicated joint limits
-  with other margins, and extra virtual walls).
+  with other margins, and extra virtual walls);
+* release rules (issue 13): the mode switches per second and the hierarchy solves per step of
+  the closed-loop run with the paper's deactivation rule (section 2, after Moe et al. 2016; the
+  solver's default: release_fraction 0.01, release_dwell 5 steps) and with the former one
+  (release_fraction 0.5, release_dwell 1: a held task released only when it moves inward at
+  half its own active rate, tested from the next step).
 
 Times in microseconds, measured in this process with time.perf_counter; the runs advance in
 blocks of 50 steps each, in turn, so that the load of a shared machine affects them alike.
@@ -25,6 +30,7 @@ import math
 import os
 import platform
 import time
+from typing import Any
 
 import numpy as np
 import pinocchio as pin
@@ -94,14 +100,14 @@ def _extra_set_tasks(config: AerialConfiguration, count: int) -> list:
 class OursRun:
     """The section 6.4 hierarchy (plus extra set tasks up to ``q_total``) in closed loop."""
 
-    def __init__(self, q_total: int = 12) -> None:
+    def __init__(self, q_total: int = 12, **release: Any) -> None:
         config = AerialConfiguration()
         self.x = config.nominal_state()
         tasks = aerial_case1(config, self.x)
         if q_total > 12:
             tasks = tasks + _extra_set_tasks(config, q_total - 12)
         self.pose = next(t for t in tasks if t.name.startswith("global_pose"))
-        hierarchy = Hierarchy(_system(config), tasks, weights={"base": 4.0}, max_velocity=2.0)
+        hierarchy = Hierarchy(_system(config), tasks, weights={"base": 4.0}, max_velocity=2.0, **release)
         assert hierarchy.q == q_total, hierarchy.q
         self.config = config
         self.solver = Solver(hierarchy)
@@ -144,6 +150,7 @@ class OursRun:
         return {
             **_stats(self.times, self.cpu_times),
             "mean_hierarchy_solves": round(float(np.mean(self.solves)), 2),
+            "p99_hierarchy_solves": round(float(np.percentile(self.solves, 99)), 1),
             "max_hierarchy_solves": int(np.max(self.solves)),
             "mean_active_set_tasks": round(float(np.mean(self.actives)), 2),
             "max_active_set_tasks": int(np.max(self.actives)),
@@ -206,6 +213,7 @@ def main() -> None:
     runs: dict[str, OursRun | PinkRun] = {"pink": PinkRun()}
     for q in (12, 24, 48, 96):
         runs[str(q)] = OursRun(q)
+    runs["12_former_rule"] = OursRun(12, release_fraction=0.5, release_dwell=1)
     for k0 in range(0, WARMUP + STEPS, BLOCK):
         for run in runs.values():
             for k in range(k0, min(k0 + BLOCK, WARMUP + STEPS)):
@@ -213,12 +221,21 @@ def main() -> None:
     ours = runs["12"].result()
     pink_res = runs["pink"].result()
     scaling = {q: runs[q].result() for q in ("12", "24", "48", "96")}
+    former = runs["12_former_rule"].result()
+    rule_keys = ("mode_switches_per_s", "mean_hierarchy_solves", "p99_hierarchy_solves",
+                 "max_hierarchy_solves", "mean_active_set_tasks", "median_us",
+                 "left_ee_tracking_error_m_final")
+    release_rules = {
+        "paper": {"release_fraction": 0.01, "release_dwell": 5, **{k: ours[k] for k in rule_keys}},
+        "former": {"release_fraction": 0.5, "release_dwell": 1, **{k: former[k] for k in rule_keys}},
+    }
     result = {
         "benchmark": "ik_step",
         "hierarchy": "section 6.4 aerial (8 joint limits, 4 walls, global pose, field of view, CoM, manipulability), under-actuated",
         "steps": STEPS,
         "ours": ours,
         "pink": pink_res,
+        "release_rules": release_rules,
         "ratio_median_ours_over_pink": round(ours["median_us"] / pink_res["median_us"], 3),
         "ratio_p99_ours_over_pink": round(ours["p99_us"] / pink_res["p99_us"], 3),
         "cpu_ratio_median_ours_over_pink": round(ours["cpu_median_us"] / pink_res["cpu_median_us"], 3),
