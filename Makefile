@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint install clean
+.PHONY: demo test bench lint install kernels clean
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -14,12 +14,19 @@ $(STAMP): pyproject.toml
 
 install: $(STAMP)
 
-demo: $(STAMP)
+# Compile (or load from numba's cache) every kernel once, in one process, before anything runs them
+# in parallel: the simulator's rate loop, the solver, and the IK of the four paper missions.
+kernels: $(STAMP)
+	$(BIN)/python -c "import vehicle_sim.control_kernels as v; v.warm_up(); \
+	from companion.control.ik import MissionIk; from companion.missions import load_mission; \
+	[MissionIk(load_mission(f'missions/{m}.yaml')) for m in ('aerial_case1', 'aerial_case2', 'movo_case1', 'movo_case2')]"
+
+demo: kernels
 	$(BIN)/companion sim missions/aerial_case1.yaml --log flight-logs/demo.mcap
 	$(BIN)/companion log info flight-logs/demo.mcap
 	$(BIN)/companion log plot flight-logs/demo.mcap --out flight-logs/demo-figures
 
-test: $(STAMP)
+test: kernels
 	$(BIN)/ruff check aerial_interfaces companion vehicle_sim arms tests benchmarks
 	$(BIN)/python -m mypy companion/tpik
 	$(BIN)/python -m pytest -n 2 --dist loadgroup
