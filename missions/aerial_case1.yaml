@@ -22,7 +22,7 @@ source: >
   is when execution starts), its timing and the 30 s of execution; joint-limit thresholds (safety
   5 deg, activation 10 deg inside Table 2's ranges); wall planes (y_V = 0 between the arms,
   z_V = -0.10 m below the body; safety 3 cm, activation 6 cm), as
-  companion.tpik.tasks.hierarchies; the initial arm joints (elbows bent, forearms turned inward:
+  companion.models.hierarchies; the initial arm joints (elbows bent, forearms turned inward:
   the left arm as AerialConfiguration.nominal_state(), the right arm
   solved offline so that its camera looks at the left end effector); the altitude 1.5 m; base weight 1000 against 1 for the arm
   joints (section 5.2 penalises the base heuristically; with 10 the tight global-pose loop closed
@@ -58,7 +58,7 @@ initial:
 tasks:
   # --- level 1, safety (eq. 20-22): the four joints of both arms (section 6.4 item 1), Table 4 gain 2.
   #     Ranges of Table 2; safety 5 deg inside, activation 10 deg inside (chosen here, as
-  #     companion.tpik.tasks.hierarchies: JOINT_SAFETY_MARGIN_RAD + JOINT_ACTIVATION_MARGIN_RAD).
+  #     companion.models.hierarchies: JOINT_SAFETY_MARGIN_RAD + JOINT_ACTIVATION_MARGIN_RAD).
   - {type: joint_limit, name: left_shoulder_pitch_limit, joint: left_shoulder_pitch, gain: 2, priority: 1,
      thresholds: {lower_safety: -1.4835, lower_activation: -1.3963, upper_activation: 1.3963, upper_safety: 1.4835}}  # [-85, -80, 80, 85] deg
   - {type: joint_limit, name: left_shoulder_roll_limit, joint: left_shoulder_roll, gain: 2, priority: 1,
@@ -76,7 +76,7 @@ tasks:
   - {type: joint_limit, name: right_elbow_pitch_limit, joint: right_elbow_pitch, gain: 2, priority: 1,
      thresholds: {lower_safety: -2.2689, lower_activation: -2.1817, upper_activation: 2.1817, upper_safety: 2.2689}}  # [-130, -125, 125, 130] deg
   # --- level 2, safety (eq. 23-26), Table 4 gain 2.5 (section 6.4 item 2; planes as
-  #     companion.tpik.tasks.hierarchies.aerial_walls, chosen here): between the arms the vehicle's
+  #     companion.models.hierarchies.aerial_walls, chosen here): between the arms the vehicle's
   #     x-z mid-plane y_V = 0 (y = -0.15 m in the left arm base frame, +0.15 m in the right one),
   #     normals toward each arm's own side; between arms and vehicle the plane z_V = -0.10 m
   #     (z = +0.05 m in both arm base frames, the bottom of the body), normal down. Each end

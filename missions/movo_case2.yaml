@@ -20,11 +20,14 @@ source: >
   relative position 3, relative orientation 4, global position 0.3, global orientation 0.7);
   initial condition of section 7 (platform at [0 0 0.2], left hand at [0.66 0.15 0.85] m with
   quaternion (w, x, y, z) = (0, -0.7071, 0.7071, 0), 40 cm tray: the right hand 0.40 m to its
-  right with the same orientation; the joint angles solving it are those of
-  companion.models.movo.initial_state()); target orientation -90 deg about the world y axis from
+  right with the same orientation). Chosen here: the joint angles solving it: the right arm
+  as companion.models.movo.initial_state(), the left arm another point of its self-motion
+  (same hand pose within 1e-5 m, shoulder lift joint 2 at 272 deg instead of 278 deg, found by
+  least squares): from initial_state()'s left arm the transient drives left joint 2 onto its
+  upper limit and the paper's release rule keeps it there in both cases; target orientation -90 deg about the world y axis from
   the initial one, q = (0.5, -0.5, 0.5, -0.5); relative pose reference = initial.
-  Chosen here (the paper does not give them): the target position [-0.55, 0.15, 0.85] m (behind
-  the robot, at the initial height); joint-limit thresholds (safety 5 deg, activation 10 deg inside
+  Chosen here (the paper does not give them): the target position [-0.55, 0.15, 1.05] m (behind
+  the robot, 0.2 m above the initial height, as movo_case1.yaml); joint-limit thresholds (safety 5 deg, activation 10 deg inside
   Kinova's ranges); the wall box x in [-0.30, 0.70], y in [-0.45, 0.45], z in [-0.25, 0.55] m in
   each arm base frame (safety 3 cm, activation 6 cm inside); weights 10 on the base x, y, theta and 1000 on
   the torso against 1 for the arm joints (section 5.2 penalises the base; the torso's 0.6 m
@@ -43,14 +46,14 @@ weights:
 
 initial:
   base: {position_m: [0.0, 0.0, 0.2], yaw_deg: 0}     # section 7: p_V,ini = [0 0 0.2]
-  joints:           # rad; left hand at [0.66 0.15 0.85] m, right hand 0.40 m to its right
-    left_joint_1: 0.557519291
-    left_joint_2: 4.851182284
-    left_joint_3: 2.424012118
-    left_joint_4: 4.077239637
-    left_joint_5: -0.645124673
-    left_joint_6: 1.754507104
-    left_joint_7: 2.33839327
+  joints:           # rad; left hand at [0.66 0.15 0.85] m, right hand 0.40 m to its right (left: a self-motion of initial_state(), see source)
+    left_joint_1: 0.284573684
+    left_joint_2: 4.754587852
+    left_joint_3: 3.102454634
+    left_joint_4: 4.077295290
+    left_joint_5: -1.310696781
+    left_joint_6: 1.443810317
+    left_joint_7: 2.559725314
     right_joint_1: 2.50058189
     right_joint_2: 1.609568759
     right_joint_3: 0.768343007
@@ -76,7 +79,7 @@ tasks:
      thresholds: {lower_safety: 1.2217, lower_activation: 1.309, upper_activation: 4.9742, upper_safety: 5.0615}}  # [70, 75, 285, 290] deg
   # --- level 2, safety (eq. 23-26): a box around each arm base (section 7.1 item 2), arm base frame,
   #     x in [-0.30, 0.70], y in [-0.45, 0.45], z in [-0.25, 0.55] m, inward normals (chosen here,
-  #     companion.tpik.tasks.hierarchies.MOVO_WALL_BOX_M); safety 3 cm, activation 6 cm; Table 5 gain 1.2.
+  #     companion.models.hierarchies.MOVO_WALL_BOX_M); safety 3 cm, activation 6 cm; Table 5 gain 1.2.
   - {type: virtual_wall, name: wall_left_x_min, arm: left, gain: 1.2, priority: 2,
      p1: [-0.3, 0, 0], p2: [-0.3, 0.1, 0], p3: [-0.3, 0, 0.1], thresholds: {lower_safety: 0.03, lower_activation: 0.06}}
   - {type: virtual_wall, name: wall_left_x_max, arm: left, gain: 1.2, priority: 2,
@@ -114,7 +117,7 @@ tasks:
     ee: left
     reference:
       frame: world_nwu
-      position: [-0.55, 0.15, 0.85]
+      position: [-0.55, 0.15, 1.05]
       orientation: {quaternion_wxyz: [0.5, -0.5, 0.5, -0.5]}
     gains: {position: 0.3, orientation: 0.7}
   # --- level 5, optimization (eq. 46-48, 54): base configuration in the frame F_A at the mid-point

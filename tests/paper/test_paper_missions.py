@@ -247,6 +247,37 @@ def test_aerial_case1_right_arm_joint_limit_activates_and_holds(aerial1: Run) ->
     assert np.all((v <= th["lower_activation"] + 1e-6) | (v >= th["upper_activation"] - 1e-6) | ~np.isfinite(v))
 
 
+#: Measured on the worktree's missions with the paper's release rule (issue 13): not reproduced yet.
+#: From every right-arm start tried, the manipulability (gain 20) and centre-of-mass tasks turn the
+#: right shoulder roll inward and bring the right end effector onto wall_between_arms_right within
+#: 0.1-0.6 s, and only the elbow limit activates. The assertions are the paper's claims; strict
+#: xfail so that the suite says when a mission starts reproducing them.
+PAPER_6_4_NOT_REPRODUCED = "6.4: one right-arm joint limit (elbow) and wall_between_arms_right activate (issue 13)"
+PAPER_6_5_NOT_REPRODUCED = (
+    "6.5: only wall_between_arms_right activates (seed 0, as the test flies: held 13.4 s, 14 "
+    "switches; seed 11 on the fidelity branch: 5.6-6.0 s, 7 toggles); the left wall never (11.2 / "
+    "8.5 cm at its closest); no shoulder yaw limit; left_elbow_pitch_limit toggles instead (seed 0: "
+    "175 switches in 18.7 s; seed 11: 82) (issue 13)"
+)
+
+
+@pytest.mark.xfail(reason=PAPER_6_4_NOT_REPRODUCED, strict=True)
+def test_aerial_case1_paper_activations(aerial1: Run) -> None:
+    """Fig. 3: two joints of the right arm reach their limits and hold them; the virtual walls
+    and the joint limits of the left arm never activate (judged on the log and on /truth)."""
+    L = aerial1.log
+    spans = {s.name: L.longest_active_span_s(s.name) for s in L.safety()}
+    right = sorted(n for n, v in spans.items() if n.startswith("right_") and n.endswith("_limit") and v >= 5.0)
+    never = [n for n in spans if n.startswith("left_") or n.startswith("wall_")]
+    print("aerial case 1: right-arm limits held >= 5 s:", right, "; active among walls / left limits:",
+          [n for n in never if spans[n] > 0])
+    assert len(right) >= 2, spans
+    assert all(spans[n] == 0.0 for n in never), {n: spans[n] for n in never}
+    truth = L.truth_joint_margins()
+    for n in right:  # held on the servos too: the /truth joint sits at its safety threshold
+        assert abs(float(truth[n][-1])) < AERIAL_SAFETY_TOL, (n, float(truth[n][-1]))
+
+
 def test_aerial_case1_optimization_tasks(aerial1: Run) -> None:
     L = aerial1.log
     t0, t1 = _execute(aerial1)
@@ -312,6 +343,32 @@ def test_aerial_case2_wall_between_the_arms_holds_the_minimum_distance(aerial2: 
     np.testing.assert_allclose(tail, th["lower_safety"], atol=0.005)
 
 
+@pytest.mark.xfail(reason=PAPER_6_5_NOT_REPRODUCED, strict=True)
+def test_aerial_case2_paper_activations(aerial2: Run) -> None:
+    """Fig. 4: the walls between the arms activate for both end effectors and hold the minimum
+    distance (3 cm); the third joint (shoulder yaw) of both arms activates; the centre of mass
+    decreases until the walls activate, then rises; manipulability falls after the activation
+    and converges (about 4e-3)."""
+    L = aerial2.log
+    t0, t1 = _execute(aerial2)
+    first = math.inf
+    for side in ("left", "right"):
+        s = L[f"wall_between_arms_{side}"]
+        assert L.longest_active_span_s(s.name) >= 5.0, side
+        held = s.value[s.active, 0]
+        np.testing.assert_allclose(held[len(held) // 4:], L.thresholds(s.name)["lower_safety"], atol=0.005)
+        first = min(first, float(s.t_s[np.argmax(s.active)]))
+        assert L.longest_active_span_s(f"{side}_shoulder_yaw_limit") > 0.0, side
+    com, man = L["center_of_mass"], L["manipulability"]
+    c = com.value[:, 0]
+    before, after = com.window(t0, first), com.window(first, t1)
+    assert c[before][-1] < c[before][0]  # decreases until the walls activate
+    assert _final(c, com.t_s, t1).mean() > c[after][0]  # then rises
+    w = man.value[:, 0]
+    assert _final(w, man.t_s, t1).mean() < w[after][0]  # falls after the activation
+    assert np.ptp(_final(w, man.t_s, t1)) < 0.1 * abs(_final(w, man.t_s, t1).mean())  # converges
+
+
 def test_aerial_case2_figures(aerial2: Run, tmp_path: Path) -> None:
     pngs = plot_figures(aerial2, tmp_path)
     kinds = figure_kinds(pngs, aerial2.log_path.stem)
@@ -334,7 +391,13 @@ def test_movo_case1(movo1: Run, tmp_path: Path) -> None:
     assert g[0] > 1.0  # a constant target far away (section 7: not a smooth trajectory)
     assert _final(g, t, t1, 10.0).max() < 1e-3
     assert r.max() < 0.01 and _final(r, t, t1, 10.0).max() < 1e-4
-    assert len(end_active) >= 3, end_active  # the unnatural posture of Fig. 8a
+    assert len(end_active) >= 3, end_active  # the unnatural posture of Fig. 8a (four in Fig. 7)
+    # as in Fig. 7, the wall in the x direction of the left arm base frame is among them
+    assert any(n.startswith("wall_left_x_") for n in end_active), end_active
+    # measured: right_joint_2_limit, wall_left_x_max, wall_right_x_max (the paper: right joints 2
+    # and 4, right z wall, left x wall); each activated once, never released
+    for name in end_active:
+        assert np.count_nonzero(np.diff(L[name].active.astype(int)) != 0) <= 2, name
     for name in end_active:  # stuck at their safety thresholds
         assert abs(margins[name]) < 1e-3 and abs(L.margin(name)[-1]) < 1e-3, name
     kinds = figure_kinds(plot_figures(movo1, tmp_path), movo1.log_path.stem)
@@ -362,11 +425,10 @@ def test_movo_case2(movo2: Run, movo1: Run, tmp_path: Path) -> None:
     # 1 two walls are), and fewer safety tasks are active than in case 1
     assert not walls_active
     assert len(end_active) < len(case1_active)
-    # The paper has *every* safety task inactive at the end. Here the joint-2 limits activated
-    # during the transient stay held at their safety thresholds: nothing in the hierarchy moves
-    # the arms' self-motion back inward (README, "Reproducing the paper"). This assertion records
-    # that measured difference; it fails if the behaviour changes either way.
-    assert end_active == ["left_joint_2_limit", "right_joint_2_limit"], end_active
+    # as the paper (Fig. 10): *every* safety task is inactive at the end, a natural posture
+    # (measured: right_joint_2_limit is held from 3.5 s to 7.0 s, then released by the paper's rule)
+    assert end_active == [], end_active
+    assert any(L.longest_active_span_s(s.name) > 0.5 for s in L.safety()), "no safety task activated"
     kinds = figure_kinds(plot_figures(movo2, tmp_path), movo2.log_path.stem)
     assert {"joints", "set_tasks", "optimization", "pose_errors"} <= kinds, kinds
 
