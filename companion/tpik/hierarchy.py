@@ -56,6 +56,10 @@ class Hierarchy:
             deactivation before it has been active this many consecutive steps (it is
             activated whenever the tangent cone requires it, and released at once when it is no
             longer a candidate). Default 5 (50 ms at 100 Hz); 1 tests it from the next step.
+        release_dwell_max: the dwell's bound when it backs off (see ``Solver``): a task that is
+            activated again within its dwell of being released has its dwell doubled, up to
+            this many steps; one that stays released that long gets ``release_dwell`` back.
+            Default 160 (1.6 s at 100 Hz); equal to ``release_dwell`` turns the back-off off.
         release_checks: how many of the tasks active at the previous step are tested for
             deactivation per step, in turn (each test is one hierarchy solve); None tests all
             of them every step. Keeping a task active a few steps longer is always safe; tasks
@@ -79,6 +83,7 @@ class Hierarchy:
         release_fraction: float = 0.01,
         release_checks: int | None = 1,
         release_dwell: int = 5,
+        release_dwell_max: int = 160,
     ) -> None:
         self.system = system
         tasks = tuple(tasks)
@@ -241,6 +246,13 @@ class Hierarchy:
                 f"hierarchy: field 'release_dwell' must be a positive integer, got {release_dwell!r}"
             )
         self.release_dwell = int(release_dwell)
+        if (isinstance(release_dwell_max, bool) or not isinstance(release_dwell_max, int)
+                or release_dwell_max < self.release_dwell):
+            raise TaskError(
+                "hierarchy: field 'release_dwell_max' must be an integer >= release_dwell "
+                f"({self.release_dwell}), got {release_dwell_max!r}"
+            )
+        self.release_dwell_max = int(release_dwell_max)
         with np.errstate(invalid="ignore"):
             up_band = np.nan_to_num(self._upper_safety - self._upper_activation, posinf=0.0)
             lo_band = np.nan_to_num(self._lower_activation - self._lower_safety, posinf=0.0)

@@ -43,7 +43,11 @@ solution (6) of the mode without it pushes its value toward the valid set (outwa
 Two small hysteresis terms keep it from chattering: a minimum dwell (a task is not tested for
 deactivation before it has been active ``release_dwell`` consecutive steps; otherwise a task
 between its activation and safety thresholds can toggle at every step: its active mode pulls it
-towards the safety threshold, the mode without it pushes it back) and a rate margin of
+towards the safety threshold, the mode without it pushes it back), which backs off for a task
+that chatters all the same (activated again within its dwell of its release: its dwell doubles,
+up to ``release_dwell_max``; released for that long, it is back to ``release_dwell``; so a task
+that does not chatter has 5 steps of dwell, and one that does switches at most about twice per
+``release_dwell_max`` steps) and a rate margin of
 ``release_fraction`` (default 0.01) * gain * band width (inward at least that; otherwise a task
 resting on its threshold with a free rate of about zero toggles every dwell). 0 gives the plain
 tangent cone. Activation is never delayed.
@@ -113,22 +117,42 @@ class Solver:
         self._try_fused = bool(fused)  # False: every step through the tasks' evaluate
         self._prev = np.zeros(hierarchy.q, dtype=bool)
         self._age = np.zeros(hierarchy.q, dtype=np.int64)  # consecutive steps active
+        self._off = np.full(hierarchy.q, np.iinfo(np.int64).max // 2, dtype=np.int64)  # ... inactive
+        self._dwell = np.full(hierarchy.q, hierarchy.release_dwell, dtype=np.int64)
         self.mode_switches = 0
         self.steps = 0
 
     def reset(self) -> None:
         self._prev[:] = False
         self._age[:] = 0
+        self._off[:] = np.iinfo(np.int64).max // 2
+        self._dwell[:] = self.hierarchy.release_dwell
         self.mode_switches = 0
         self.steps = 0
 
+    @property
+    def release_dwell_steps(self) -> NDArray[np.int64]:
+        """Each set-based task's current dwell [steps] (``release_dwell``, doubled by chattering)."""
+        return self._dwell.copy()
+
     def _locked(self, prev: NDArray[np.bool_]) -> NDArray[np.bool_]:
-        """Held tasks still within their minimum dwell (``release_dwell``): not released."""
-        locked: NDArray[np.bool_] = prev & (self._age < self.hierarchy.release_dwell)
+        """Held tasks still within their dwell: not tested for deactivation."""
+        locked: NDArray[np.bool_] = prev & (self._age < self._dwell)
         return locked
 
     def _advance(self, active: NDArray[np.bool_]) -> None:
-        """Count the consecutive steps each task has been active (the dwell)."""
+        """Count the consecutive steps each task has been active (the dwell) and inactive, and
+        back the dwell off: activated again within its dwell of its release, a task's dwell
+        doubles (up to ``release_dwell_max``); released for ``release_dwell_max`` steps, it is
+        ``release_dwell`` again. Activation itself is never delayed."""
+        h = self.hierarchy
+        came_back = active & ~self._prev & (self._off < self._dwell)
+        if came_back.any():
+            self._dwell = np.where(came_back, np.minimum(2 * self._dwell, h.release_dwell_max), self._dwell)
+        self._off = np.where(active, 0, self._off + 1)
+        rested = self._off >= h.release_dwell_max
+        if rested.any():
+            self._dwell = np.where(rested, h.release_dwell, self._dwell)
         self._age = np.where(active, self._age + 1, 0)
 
     @property

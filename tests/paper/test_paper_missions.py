@@ -257,7 +257,7 @@ PAPER_6_5_NOT_REPRODUCED = (
     "6.5: only wall_between_arms_right activates (seed 0, as the test flies: held 13.4 s, 14 "
     "switches; seed 11 on the fidelity branch: 5.6-6.0 s, 7 toggles); the left wall never (11.2 / "
     "8.5 cm at its closest); no shoulder yaw limit; left_elbow_pitch_limit toggles instead (seed 0: "
-    "175 switches in 18.7 s; seed 11: 82) (issue 13)"
+    "13 activations with the backed-off dwell, 175 switches with a fixed one) (issue 13)"
 )
 
 
