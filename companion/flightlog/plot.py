@@ -32,6 +32,8 @@ __all__ = [
     "fig_set_tasks",
     "fig_optimization",
     "fig_pose_errors",
+    "fig_paper",
+    "paper_figures",
 ]
 
 _EE_TYPES = ("global_pose", "arm_pose", "ee_position")
@@ -277,6 +279,233 @@ def plot_all(log: FlightLog, out_dir: str | Path, *, dpi: int = 110) -> list[Pat
         fig, _ = got
         path = out / f"{stem}_{name}.png"
         fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+# --- The paper's figures: one composed figure per Fig. 3, 4, 7 and 10 -------------------------
+
+PAPER_FIGURES = (3, 4, 7, 10)
+_SET_TYPES = ("joint_limit", "virtual_wall")
+_PAPER_CAPTIONS = {
+    3: "Fig. 3 counterpart (aerial case 1, sec. 6.4): left end-effector path; right arm joints; "
+       "field of view, centre of mass, manipulability",
+    4: "Fig. 4 counterpart (aerial case 2, sec. 6.5): both end-effector paths; right and left arm joints; "
+       "distance to the wall between the arms; centre of mass and manipulability",
+    7: "Fig. 7 counterpart (Movo case 1, sec. 7.1): global and relative pose errors; arm joints; "
+       "virtual-wall distances in the arm base frames",
+    10: "Fig. 10 counterpart (Movo case 2, sec. 7.2): as Fig. 7 plus the base optimization error",
+}
+
+
+def _safety_lines(ax: Axes, entry: dict[str, Any] | None) -> None:
+    """The safety thresholds of a set-based task (eq. 19-21, ``lower_safety``/``upper_safety``)
+    as solid red horizontal lines: the paper's "limits (red lines)"."""
+    th = (entry or {}).get("thresholds") or {}
+    for key in ("lower_safety", "upper_safety"):
+        if th.get(key) is not None:
+            ax.axhline(float(th[key]), color="red", lw=1.2)
+
+
+def _shade_any(ax: Axes, series: list[dict[str, Any]]) -> None:
+    """Red background while any of ``series`` (set-based tasks, same /tasks time base) is active."""
+    if not series:
+        return
+    t = series[0]["t"]
+    active = np.zeros(len(t), dtype=bool)
+    for s in series:
+        active |= s["active"]
+    for a, b in active_intervals(t, active, _dt(t)):
+        ax.axvspan(a, b, **_SHADE)
+
+
+def _no_data(ax: Axes, title: str) -> None:
+    text = getattr(ax, "text2D", ax.text)  # a 3-D axes places 2-D text with text2D
+    text(0.5, 0.5, "not in this log", ha="center", va="center", transform=ax.transAxes, fontsize=8)
+    ax.set_title(title, fontsize=9)
+
+
+def _panel_path(ax3: Axes, s: dict[str, Any] | None, title: str) -> None:
+    """End-effector path: actual solid blue, desired dashed red (Fig. 3 left, Fig. 4 top)."""
+    if s is None or s["value"].shape[1] < 3:
+        _no_data(ax3, title)
+        return
+    v, d = s["value"][:, :3], s["desired"][:, :3]
+    ax3.plot(v[:, 0], v[:, 1], v[:, 2], color="tab:blue", lw=1.5, label="actual")
+    if d.shape[1] >= 3:
+        ax3.plot(d[:, 0], d[:, 1], d[:, 2], color="red", ls="--", lw=1.2, label="desired")
+    ax3.set_xlabel("x [m]", fontsize=8)
+    ax3.set_ylabel("y [m]", fontsize=8)
+    ax3.set_zlabel("z [m]", fontsize=8)
+    ax3.tick_params(labelsize=7)
+    ax3.set_title(title, fontsize=9)
+    ax3.legend(loc="upper left", fontsize=7)
+
+
+def _panel_sets(ax: Axes, series: list[dict[str, Any]], hier: dict[str, dict[str, Any]], title: str,
+                ylabel: str) -> None:
+    """Set-based task values (joint positions, eq. 19; wall distances, eq. 23) in one panel, their
+    safety thresholds red, red background while any of them is active."""
+    if not series:
+        _no_data(ax, title)
+        return
+    _shade_any(ax, series)
+    for i, s in enumerate(series):
+        label = hier.get(s["name"], {}).get("joint", s["name"])
+        ax.plot(s["t"], s["value"][:, 0], color=f"C{i % 10}", lw=1.3, label=label)
+    for s in series:
+        _safety_lines(ax, hier.get(s["name"]))
+    ax.set_title(title, fontsize=9)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=6, ncol=2)
+
+
+def _panel_pose_error(ax: Axes, s: dict[str, Any] | None, title: str) -> None:
+    """Pose task error norms: position [m] and quaternion vector part [-] (eq. 27, 35)."""
+    if s is None:
+        _no_data(ax, title)
+        return
+    e = np.nan_to_num(s["error"])
+    ax.plot(s["t"], np.linalg.norm(e[:, :3], axis=1), color="tab:blue", label="position [m]")
+    if e.shape[1] >= 6:
+        ax.plot(s["t"], np.linalg.norm(e[:, 3:6], axis=1), color="tab:orange", label="quaternion [-]")
+    ax.set_title(title, fontsize=9)
+    ax.set_ylabel("|error|", fontsize=8)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="best", fontsize=7)
+
+
+def _panel_scalar(ax: Axes, s: dict[str, Any] | None, title: str, ylabel: str) -> None:
+    """One optimization / operational quantity against time (Fig. 3 right, Fig. 4 bottom right)."""
+    if s is None:
+        _no_data(ax, title)
+        return
+    t = s["t"]
+    if s["type"] == "field_of_view":
+        y = fov_misalignment_deg(s["value"], s["desired"])
+    elif s["type"] == "base_optimization":
+        y = np.linalg.norm(np.nan_to_num(s["error"]), axis=1)
+    else:
+        y = s["value"][:, 0]
+    ax.plot(t, y, color="tab:blue", lw=1.3)
+    ax.set_title(title, fontsize=9)
+    ax.set_ylabel(ylabel, fontsize=8)
+    ax.grid(True, alpha=0.3)
+
+
+def _pick(series: dict[str, dict[str, Any]], hier: dict[str, dict[str, Any]], types: tuple[str, ...],
+          side: str | None = None, name_has: str = "") -> list[dict[str, Any]]:
+    """Series of the given task types (log order), optionally of one arm (``arm`` or joint prefix)."""
+    out = []
+    for s in series.values():
+        if s["type"] not in types or name_has not in s["name"]:
+            continue
+        if side is not None:
+            e = hier.get(s["name"], {})
+            arm = e.get("arm") or str(e.get("joint", s["name"])).split("_")[0]
+            if arm != side:
+                continue
+        out.append(s)
+    return out
+
+
+def _first(lst: list[dict[str, Any]]) -> dict[str, Any] | None:
+    return lst[0] if lst else None
+
+
+def fig_paper(log: FlightLog, number: int) -> FigAxes:
+    """One figure laid out as the paper's Fig. ``number`` (3, 4, 7 or 10), panels in the order
+    the caption lists them; red background while a set-based task of the panel is active, safety
+    thresholds as red lines. Returns ``(figure, axes)``, axes in caption order."""
+    if number not in PAPER_FIGURES:
+        raise ValueError(f"the paper's figures are {PAPER_FIGURES}, not {number}")
+    series, hier = task_series(log), _hierarchy(log)
+    ee = _pick(series, hier, _EE_TYPES)
+    left_ee = _first([s for s in ee if s["name"].startswith("left")] or ee)
+    right_ee = _first([s for s in ee if s["name"].startswith("right")])
+    one = lambda typ: _first(_pick(series, hier, (typ,)))  # noqa: E731
+    axes: list[Axes] = []
+    if number == 3:
+        # Left: left end-effector path; centre: right arm joints; right: FoV, CoM, manipulability.
+        fig = plt.figure(figsize=(15, 5.2))
+        gs = fig.add_gridspec(3, 3)
+        axes.append(fig.add_subplot(gs[:, 0], projection="3d"))
+        _panel_path(axes[-1], left_ee, "left end-effector path")
+        axes.append(fig.add_subplot(gs[:, 1]))
+        _panel_sets(axes[-1], _pick(series, hier, ("joint_limit",), "right"), hier,
+                    "right arm joint positions, limits (red)", "q [rad]")
+        for r, (typ, title, unit) in enumerate((
+            ("field_of_view", "field of view misalignment", "[deg]"),
+            ("center_of_mass", "centre of mass offset", "[m]"),
+            ("manipulability", "manipulability (left arm)", "[-]"),
+        )):
+            axes.append(fig.add_subplot(gs[r, 2]))
+            _panel_scalar(axes[-1], one(typ), title, unit)
+        axes[-1].set_xlabel("time [s]")
+        axes[1].set_xlabel("time [s]")
+    elif number == 4:
+        # Top: left path, right path, right arm joints; bottom: left arm joints, wall between
+        # the arms, centre of mass and manipulability.
+        fig = plt.figure(figsize=(15, 9))
+        gs = fig.add_gridspec(4, 3)
+        axes.append(fig.add_subplot(gs[0:2, 0], projection="3d"))
+        _panel_path(axes[-1], left_ee, "left end-effector path")
+        axes.append(fig.add_subplot(gs[0:2, 1], projection="3d"))
+        _panel_path(axes[-1], right_ee, "right end-effector path")
+        axes.append(fig.add_subplot(gs[0:2, 2]))
+        _panel_sets(axes[-1], _pick(series, hier, ("joint_limit",), "right"), hier,
+                    "right arm joint positions, limits (red)", "q [rad]")
+        axes.append(fig.add_subplot(gs[2:4, 0]))
+        _panel_sets(axes[-1], _pick(series, hier, ("joint_limit",), "left"), hier,
+                    "left arm joint positions, limits (red)", "q [rad]")
+        axes.append(fig.add_subplot(gs[2:4, 1]))
+        _panel_sets(axes[-1], _pick(series, hier, ("virtual_wall",), name_has="between"), hier,
+                    "end-effector distance to the wall between the arms, minimum (red)", "distance [m]")
+        axes.append(fig.add_subplot(gs[2, 2]))
+        _panel_scalar(axes[-1], one("center_of_mass"), "centre of mass offset", "[m]")
+        axes.append(fig.add_subplot(gs[3, 2]))
+        _panel_scalar(axes[-1], one("manipulability"), "manipulability (left arm)", "[-]")
+        for ax in axes[3:5] + axes[-1:]:
+            ax.set_xlabel("time [s]")
+    else:
+        # Top-left to bottom-right: global pose error, relative pose error, left / right arm
+        # joints, left / right arm walls; Fig. 10 adds the optimization task error.
+        rows = 4 if number == 10 else 3
+        fig, grid = plt.subplots(rows, 2, figsize=(13, 3.3 * rows), squeeze=False)
+        _panel_pose_error(grid[0][0], one("global_pose"), "global pose error")
+        _panel_pose_error(grid[0][1], one("relative_pose"), "relative pose error")
+        for c, side in enumerate(("left", "right")):
+            _panel_sets(grid[1][c], _pick(series, hier, ("joint_limit",), side), hier,
+                        f"{side} arm joint positions, safety thresholds (red)", "q [rad]")
+            _panel_sets(grid[2][c], _pick(series, hier, ("virtual_wall",), side), hier,
+                        f"{side} end-effector distance to its walls (base frame), thresholds (red)",
+                        "distance [m]")
+        axes = [grid[r][c] for r in range(3) for c in range(2)]
+        if number == 10:
+            gs = grid[3][0].get_gridspec()
+            grid[3][0].remove()
+            grid[3][1].remove()
+            axes.append(fig.add_subplot(gs[3, :]))
+            _panel_scalar(axes[-1], one("base_optimization"), "optimization task error (base)", "|error|")
+        for ax in axes[-2:] if number == 7 else axes[-1:]:
+            ax.set_xlabel("time [s]")
+    fig.suptitle(_PAPER_CAPTIONS[number] + "; red background: a set-based task active", fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    return fig, axes
+
+
+def paper_figures(logs: dict[int, FlightLog], out_dir: str | Path, *, dpi: int = 100) -> list[Path]:
+    """Write ``fig<N>.png`` for each paper figure number N in ``logs`` (the log of its
+    experiment); fixed dpi and no software/time metadata, so the same logs give the same bytes."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for number in sorted(logs):
+        fig, _ = fig_paper(logs[number], number)
+        path = out / f"fig{number}.png"
+        fig.savefig(path, dpi=dpi, metadata={"Software": None})
         plt.close(fig)
         written.append(path)
     return written
