@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test bench lint install kernels clean
+.PHONY: demo test bench lint install kernels clean figures
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -25,6 +25,19 @@ demo: kernels
 	$(BIN)/companion sim missions/aerial_case1.yaml --log flight-logs/demo.mcap
 	$(BIN)/companion log info flight-logs/demo.mcap
 	$(BIN)/companion log plot flight-logs/demo.mcap --out flight-logs/demo-figures
+
+# The paper's Figs. 3, 4, 7 and 10 from the four experiments, flown in lockstep with seed 0 (as
+# tests/paper flies them), so the same tree gives the same PNG bytes: docs/figures/fig{3,4,7,10}.png.
+FIGURE_MISSIONS := aerial_case1 aerial_case2 movo_case1 movo_case2
+
+figures: kernels
+	@mkdir -p flight-logs/figures
+	for m in $(FIGURE_MISSIONS); do \
+	  $(BIN)/companion sim missions/$$m.yaml --seed 0 --speed max --no-live --log flight-logs/figures/$$m.mcap || exit 1; \
+	done
+	$(BIN)/python -c "from companion.flightlog import read_log; from companion.flightlog.plot import paper_figures; \
+	missions = {3: 'aerial_case1', 4: 'aerial_case2', 7: 'movo_case1', 10: 'movo_case2'}; \
+	print(*paper_figures({n: read_log(f'flight-logs/figures/{m}.mcap') for n, m in missions.items()}, 'docs/figures'))"
 
 test: kernels
 	$(BIN)/ruff check aerial_interfaces companion vehicle_sim arms tests benchmarks
