@@ -6,7 +6,9 @@ activation thresholds (dotted orange); set-based task values with the time each 
 shaded red; field-of-view misalignment, centre of mass and manipulability; pose errors.
 
 Each ``fig_*`` function returns ``(figure, axes)`` or None when the log has nothing for it, so
-tests can check what was drawn; :func:`plot_all` writes the PNGs.
+tests can check what was drawn; :func:`plot_all` writes the PNGs. :func:`fig_paper` composes one
+figure laid out as the paper's Fig. 3, 4, 7 or 10 (its caption's panels, in its order) and
+:func:`paper_figures` writes them byte-reproducibly (`make figures`, docs/figures/).
 """
 
 from __future__ import annotations
