@@ -289,7 +289,9 @@ def plot_all(log: FlightLog, out_dir: str | Path, *, dpi: int = 110) -> list[Pat
 # --- The paper's figures: one composed figure per Fig. 3, 4, 7 and 10 -------------------------
 
 PAPER_FIGURES = (3, 4, 7, 10)
-_SET_TYPES = ("joint_limit", "virtual_wall")
+#: Line colours of the task values: red is kept for the thresholds and the activity shading.
+_NOT_RED = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:gray",
+            "tab:olive", "tab:cyan")
 _PAPER_CAPTIONS = {
     3: "Fig. 3 counterpart (aerial case 1, sec. 6.4): left end-effector path; right arm joints; "
        "field of view, centre of mass, manipulability",
@@ -355,7 +357,7 @@ def _panel_sets(ax: Axes, series: list[dict[str, Any]], hier: dict[str, dict[str
     _shade_any(ax, series)
     for i, s in enumerate(series):
         label = hier.get(s["name"], {}).get("joint", s["name"])
-        ax.plot(s["t"], s["value"][:, 0], color=f"C{i % 10}", lw=1.3, label=label)
+        ax.plot(s["t"], s["value"][:, 0], color=_NOT_RED[i % len(_NOT_RED)], lw=1.3, label=label)
     for s in series:
         _safety_lines(ax, hier.get(s["name"]))
     ax.set_title(title, fontsize=9)
