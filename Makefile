@@ -39,9 +39,11 @@ figures: kernels
 	missions = {3: 'aerial_case1', 4: 'aerial_case2', 7: 'movo_case1', 10: 'movo_case2'}; \
 	print(*paper_figures({n: read_log(f'flight-logs/figures/{m}.mcap') for n, m in missions.items()}, 'docs/figures'))"
 
-test: kernels
+# The type check runs beside the kernels' compilation (one core each), then the suite on both.
+test: $(STAMP)
 	$(BIN)/ruff check aerial_interfaces companion vehicle_sim arms tests benchmarks
-	$(BIN)/python -m mypy companion/tpik
+	$(BIN)/python -m mypy companion/tpik & mypy=$$!; $(MAKE) --no-print-directory kernels; \
+	kernels=$$?; wait $$mypy && test $$kernels -eq 0
 	$(BIN)/python -m pytest -n 2 --dist loadgroup
 
 bench: $(STAMP)
