@@ -238,7 +238,15 @@ async def _mavsdk_flight(port: int) -> dict:
             return h.is_armable and h.is_local_position_ok
 
         await _until(armable, 30.0, "armable")
-        home = await tel.position_velocity_ned()
+
+        async def home_known():
+            # health says the local position is OK from SYS_STATUS / ESTIMATOR_STATUS, which can
+            # come before MAVSDK's first LOCAL_POSITION_NED: until then its position is NaN
+            out["home"] = await tel.position_velocity_ned()
+            return math.isfinite(out["home"].position.down_m)
+
+        await _until(home_known, 30.0, "a local position")
+        home = out.pop("home")
         await action.set_takeoff_altitude(ALT_M)
         await action.arm()
         await _until(tel.armed, 10.0, "armed")

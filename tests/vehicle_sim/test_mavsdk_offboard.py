@@ -89,7 +89,11 @@ async def _fly(api_port: int) -> dict:
         out["ground_truth"] = await _until(lambda: received(tel.ground_truth), 10.0,
                                            "HIL_STATE_QUATERNION")
 
-        home = await tel.position_velocity_ned()
+        async def local_position():  # NaN until MAVSDK's first LOCAL_POSITION_NED
+            pv = await tel.position_velocity_ned()
+            return pv if math.isfinite(pv.position.down_m) else None
+
+        home = await _until(local_position, 10.0, "LOCAL_POSITION_NED")
         out["home_ned"] = (home.position.north_m, home.position.east_m, home.position.down_m)
 
         await action.arm()
