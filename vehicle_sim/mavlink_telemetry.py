@@ -18,6 +18,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mavlink
 
 from vehicle_sim.commander import MAIN_MODE_OFFBOARD, AttitudeSetpoint, OffboardSetpoint
+from vehicle_sim.sensors import world_to_body
 
 M = mavlink
 
@@ -175,22 +176,9 @@ def _euler_zyx(q: tuple) -> tuple[float, float, float]:
 
 
 def _world_to_body(q: tuple, v: tuple) -> tuple[float, float, float]:
-    """R(q)^T v: a NED vector in the body FRD frame; the operations of
-    ``aerial_interfaces.frames.quat_to_matrix(q).T @ v`` in plain floats (bit-identical)."""
-    w, x, y, z = _unit_quat(q)
-    r00 = 1 - 2 * (y * y + z * z)
-    r01 = 2 * (x * y - w * z)
-    r02 = 2 * (x * z + w * y)
-    r10 = 2 * (x * y + w * z)
-    r11 = 1 - 2 * (x * x + z * z)
-    r12 = 2 * (y * z - w * x)
-    r20 = 2 * (x * z - w * y)
-    r21 = 2 * (y * z + w * x)
-    r22 = 1 - 2 * (x * x + y * y)
-    v0, v1, v2 = float(v[0]), float(v[1]), float(v[2])
-    return (r00 * v0 + r10 * v1 + r20 * v2,
-            r01 * v0 + r11 * v1 + r21 * v2,
-            r02 * v0 + r12 * v1 + r22 * v2)
+    """R(q)^T v for a quaternion that may be off unit length: :func:`sensors.world_to_body` of
+    the normalised quaternion."""
+    return world_to_body(_unit_quat(q), (float(v[0]), float(v[1]), float(v[2])))
 
 
 # ODOMETRY covariances (upper triangles, row-major): pose 1e-4 m^2 / 1e-5 rad^2, velocity

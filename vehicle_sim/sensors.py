@@ -79,8 +79,9 @@ class ImuReading:
     pressure_alt_m: float
 
 
-def _rot_t(q: tuple, v: tuple) -> tuple[float, float, float]:
-    """R(q)^T v: a world vector in the body frame."""
+def world_to_body(q: tuple, v: tuple) -> tuple[float, float, float]:
+    """R(q)^T v: a world (NED) vector in the body (FRD) frame, q unit (w, x, y, z); the
+    operations of ``aerial_interfaces.frames.quat_to_matrix(q).T @ v`` in plain floats."""
     w, x, y, z = q
     r00 = 1 - 2 * (y * y + z * z)
     r01 = 2 * (x * y - w * z)
@@ -125,10 +126,10 @@ class Imu:
         for i in range(3):
             self.gyro_bias[i] += self.GYRO_BIAS_RW * sd * n()
             self.accel_bias[i] += self.ACCEL_BIAS_RW * sd * n()
-        f = _rot_t(q, (acc_ned[0], acc_ned[1], acc_ned[2] - _G))
+        f = world_to_body(q, (acc_ned[0], acc_ned[1], acc_ned[2] - _G))
         accel = tuple(f[i] + self.accel_bias[i] + self.ACCEL_NOISE * n() for i in range(3))
         gyro = tuple(omega_frd[i] + self.gyro_bias[i] + self.GYRO_NOISE * n() for i in range(3))
-        m = _rot_t(q, EARTH_MAG_NED_GAUSS)
+        m = world_to_body(q, EARTH_MAG_NED_GAUSS)
         mag = tuple(m[i] + self.MAG_NOISE * n() for i in range(3))
         alt = ORIGIN_ALT_AMSL_M - pos_ned[2]
         p = pressure_hpa_at(alt) + self.BARO_NOISE_HPA * n()
