@@ -5,7 +5,10 @@ the compile's cyclic garbage has been collected (else the next gen-2 collection,
 ~70k objects holding the GIL: ~0.25 s on an idle machine, far more on a loaded one).
 
 Run in a subprocess with ``NUMBA_CACHE_DIR`` set to an empty directory: in this process the
-kernels may already be compiled or loaded from the tree's cache. No wall-clock assertions.
+kernels may already be compiled or loaded from the tree's cache. A second process then solves a
+small hierarchy against the cache the first one filled: it loads every kernel from it (the cache
+gains no file) and gets the exact answer. One cold compile serves both claims (a cold compile of
+the kernels costs about 30 s of CPU). No wall-clock assertions.
 """
 
 from __future__ import annotations
@@ -94,6 +97,23 @@ SCRIPT = textwrap.dedent(
 )
 
 
+#: A second process: the solver on a two-task hierarchy, from the cache the first one filled.
+SOLVER_SCRIPT = textwrap.dedent(
+    """
+    import numpy as np
+    from companion.tpik import Agent, Hierarchy, MultiRobotSystem, SetBounds, Solver
+    from companion.tpik._synthetic import LinearSetTask, LinearTask
+
+    system = MultiRobotSystem([Agent("a", 3)], controlled=[0, 1])
+    lim = LinearSetTask("lim", [1.0, 0.0, 0.0], bounds=SetBounds(-1.0, -0.9, 0.9, 1.0),
+                        gain=2.0, value_agents=["a"])
+    goal = LinearTask("goal", [[1.0, 1.0, 0.0]], desired=[5.0], value_agents=["a"])
+    sol = Solver(Hierarchy(system, [lim, goal])).step(np.array([0.95, 0.0, 0.0]), [0.0])
+    print(sol.active, np.round(sol.zeta, 6).tolist())
+    """
+)
+
+
 def test_no_compilation_and_no_compile_garbage_after_warm_up(tmp_path: Path) -> None:
     cache = tmp_path / "numba-cache"
     cache.mkdir()
@@ -112,3 +132,13 @@ def test_no_compilation_and_no_compile_garbage_after_warm_up(tmp_path: Path) -> 
     assert out["new_signatures"] == {}, out
     # a cold compile leaves ~67k objects of cyclic garbage; the warm-up collects them
     assert out["garbage_after_warm_up"] < 5000, out
+
+    # a second process loads the kernels from that cache (it adds no file) and solves exactly
+    cached = sorted(p.relative_to(cache) for p in cache.rglob("*") if p.is_file())
+    proc = subprocess.run([sys.executable, "-c", SOLVER_SCRIPT], cwd=REPO, env=env,
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    # the active limit is driven to its safety threshold: rate 2 * (1.0 - 0.95) = 0.1 on x; the
+    # goal's rate 1 * (5 - 0.95) = 4.05 = 0.1 + y_dot
+    assert proc.stdout.strip() == "('lim',) [0.1, 3.95, 0.0]"
+    assert sorted(p.relative_to(cache) for p in cache.rglob("*") if p.is_file()) == cached
