@@ -11,6 +11,8 @@ import json
 import random
 import struct
 
+import pytest
+
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state, joint_limits
 from aerial_interfaces.bus import open_session
 from arms.emulator import ArmEmulator, EmulatorConfig, StuckJoint
@@ -25,6 +27,7 @@ def _bits(chain: ServoChain) -> list[bytes]:
     return [struct.pack("<d", x) for x in (*chain._q, *chain._v, *chain._a_demand)]
 
 
+@pytest.mark.slow
 def test_fast_step_is_bit_identical_to_the_reference_model():
     rng = random.Random(1)
     for trial in range(150):

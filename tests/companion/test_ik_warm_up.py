@@ -20,6 +20,10 @@ import sys
 import textwrap
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[2]
 MISSION = REPO / "missions" / "aerial_case1.yaml"
 

@@ -119,6 +119,7 @@ def test_fig_paper_rejects_other_numbers(logs: dict) -> None:
         fig_paper(logs[3][0], 5)
 
 
+@pytest.mark.slow
 def test_paper_figures_write_the_same_bytes_twice(logs: dict, tmp_path: Path) -> None:
     sel = {n: logs[n][0] for n in PAPER_FIGURES}
     a = paper_figures(sel, tmp_path / "a")

@@ -684,6 +684,7 @@ def _numbers(m: Any) -> list[float]:
     return [float(m)] if isinstance(m, (int, float)) and not isinstance(m, bool) else []
 
 
+@pytest.mark.slow
 def test_companion_process_drops_and_counts_every_hostile_payload_in_flight(tmp_path: Path) -> None:
     """The companion as a real process (``companion run``, tests/e2e/stack.py: vehicle-sim,
     arms-emulator and the companion, lockstep) flies missions/takeoff_arms_land.yaml (its execute
