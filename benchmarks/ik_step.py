@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 import pinocchio as pin
+from goals import judge  # benchmarks/goals.py (run as a script: its folder is on sys.path)
 
 from companion.models import AerialConfiguration
 from companion.models.hierarchies import aerial_case1
@@ -252,6 +253,8 @@ def main() -> None:
         "machine": {"python": platform.python_version(), "cpu_count": os.cpu_count(),
                     "load_avg_1min": round(os.getloadavg()[0], 2)},
     }
+    result.update(judge(result, {"ratio_median_ours_over_pink": ("<=", 0.25),
+                                 "scaling_ratio_96_over_12": ("<=", 1.5)}))
     print(json.dumps(result))
 
 

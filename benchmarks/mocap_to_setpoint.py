@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from goals import judge  # benchmarks/goals.py (run as a script: its folder is on sys.path)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -68,6 +69,8 @@ def main() -> int:
         "target_p99_ms": 5.0,
         "meets_target": bool(np.percentile(lat, 99) < 5.0),
     }
+    out.update(judge({"mocap_to_setpoint_p99_ms": out["mocap_to_setpoint_ms"]["p99"]},
+                     {"mocap_to_setpoint_p99_ms": ("<", 2.0)}))  # issue 11, in real time
     print(json.dumps(out))
     return 0
 

@@ -31,6 +31,7 @@ import threading
 import time
 
 import numpy as np
+from goals import judge  # benchmarks/goals.py (run as a script: its folder is on sys.path)
 
 from companion.control.procs import free_port
 from vehicle_sim.clock import Pacer
@@ -207,13 +208,14 @@ def main(argv: list[str] | None = None) -> int:
         "cpu_count": os.cpu_count(),
         "load_avg_1min": round(os.getloadavg()[0], 2),
         "real_time_factor": rtf["real_time_factor"],
-        "real_time_factor_target": 10.0,
+        "real_time_factor_target": 10.0,  # issue 3's; issue 11's goal (60) is in "goals"
         "p99_lateness_ms": lat["lateness_p99_ms"],
         "p99_lateness_target_ms": 2.0,
         "as_fast_as_possible": rtf,
         "real_time": lat,
         "pass": bool(rtf["real_time_factor"] >= 10.0 and lat["lateness_p99_ms"] < 2.0),
     }
+    out.update(judge(out, {"real_time_factor": (">=", 60.0), "p99_lateness_ms": ("<", 2.0)}))
     print(json.dumps(out))
     return 0
 

@@ -50,6 +50,8 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from goals import judge  # noqa: E402  (benchmarks/goals.py; run as a script, its folder is on sys.path)
+
 from aerial_interfaces.bus import Clock, Keys, PayloadError, open_session  # noqa: E402
 from companion.control.procs import ManagedProcess, console_script, free_port  # noqa: E402
 
@@ -370,6 +372,12 @@ def main() -> int:
     else:
         with tempfile.TemporaryDirectory() as tmp:
             result = go(Path(tmp))
+    result.update(judge(  # issue 11: 30 minutes of sim time at --speed max in lockstep
+        {"sim_minutes_flown": result["sim_s_flown"] / 60.0, "sequence_gaps": result["sequence_gaps"],
+         "deadline_misses": result["control"]["deadline_misses"],
+         "companion_rss_growth_mb": result["memory"].get("growth_mb", math.inf)},
+        {"sim_minutes_flown": (">=", 30.0), "sequence_gaps": ("==", 0), "deadline_misses": ("==", 0),
+         "companion_rss_growth_mb": ("<", 50.0)}))
     print(json.dumps(result))
     return 0 if result["ok"] else 1
 

@@ -39,6 +39,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from goals import judge  # noqa: E402  (benchmarks/goals.py; run as a script, its folder is on sys.path)
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -170,11 +171,15 @@ def main() -> int:
         }
     succeeded = sum(1 for r in runs if r["exit_code"] == 0)
     met = sum(1 for r in ok if r["exit_code"] == 0 and r["criterion_met"])
-    print(json.dumps({
+    report = {
         "benchmark": "stack_speed", "mission": str(args.mission.relative_to(REPO) if args.mission.is_relative_to(REPO) else args.mission),
         "speed": args.speed, "lockstep": args.lockstep, "cpu_count": os.cpu_count(), "load_avg_1min": round(os.getloadavg()[0], 2),
         "runs": runs, "succeeded": f"{succeeded}/{len(runs)}", "criterion_met": f"{met}/{len(runs)}", "median": med,
-    }))
+    }
+    if args.speed == "max":  # issue 11: 10x over the whole command, 0.2 core-s per sim s
+        report.update(judge(med, {"speed_achieved_with_startup": (">=", 10.0),
+                                  "cpu_core_s_per_sim_s": ("<=", 0.2)}))
+    print(json.dumps(report))
     if args.speed == "max":  # no target speed to meet: every run must succeed
         return 0 if succeeded == len(runs) else 1
     return 0 if met == len(runs) else 1
