@@ -27,6 +27,7 @@ Before the first waypoint the trajectory holds the first one; after the last, th
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -240,8 +241,12 @@ class WaypointTrajectory(Trajectory):
         self.has_orientation = self.quaternions_wxyz is not None
         self._orientation_segments: dict[int, tuple[Vec, float, Vec]] = {}
         seg = np.diff(t)
+        self._times_list = [float(v) for v in t]
         if interpolation == "min_jerk":
             self._vias = _via_velocities(t, p)
+            # per segment k: [p_k, v_k T_k, p_k+1, v_k+1 T_k], the Hermite coefficients (4, 3)
+            self._hermite = [np.stack([p[k], self._vias[k] * seg[k], p[k + 1], self._vias[k + 1] * seg[k]])
+                             for k in range(t.size - 1)]
         else:
             tb = float(0.25 * seg.min()) if blend_s is None else float(blend_s)
             self.blend_s = tb
@@ -299,36 +304,36 @@ class WaypointTrajectory(Trajectory):
     # ------------------------------------------------------------------ minimum jerk
     def _segment(self, t: float) -> tuple[int, float, float]:
         """Index k of the segment containing t, its duration T and tau in [0, 1]."""
-        ts = self.times_s
-        k = int(np.clip(np.searchsorted(ts, t, side="right") - 1, 0, ts.size - 2))
-        T = float(ts[k + 1] - ts[k])
-        return k, T, (t - float(ts[k])) / T
+        ts = self._times_list
+        k = min(max(bisect.bisect_right(ts, t) - 1, 0), len(ts) - 2)
+        T = ts[k + 1] - ts[k]
+        return k, T, (t - ts[k]) / T
 
     def _eval_min_jerk(self, t: float) -> tuple[Vec, Vec, Vec]:
-        if t <= self.times_s[0]:
+        ts = self._times_list
+        if t <= ts[0]:
             return self.positions[0].copy(), np.zeros(3), np.zeros(3)
-        if t >= self.times_s[-1]:
+        if t >= ts[-1]:
             return self.positions[-1].copy(), np.zeros(3), np.zeros(3)
         k, T, tau = self._segment(t)
-        p0, p1 = self.positions[k], self.positions[k + 1]
-        v0, v1 = self._vias[k] * T, self._vias[k + 1] * T  # in d/dtau units
-        # Quintic Hermite with zero end accelerations: basis functions of tau.
-        t2, t3, t4, t5 = tau**2, tau**3, tau**4, tau**5
-        h00 = 1 - 10 * t3 + 15 * t4 - 6 * t5
-        h10 = tau - 6 * t3 + 8 * t4 - 3 * t5
-        h01 = 10 * t3 - 15 * t4 + 6 * t5
-        h11 = -4 * t3 + 7 * t4 - 3 * t5
+        # Quintic Hermite with zero end accelerations: the basis functions of tau (position,
+        # d/dtau, d2/dtau2; scalars) against the segment's [p0, v0 T, p1, v1 T] (vias in d/dtau
+        # units), in one (3, 4) @ (4, 3) product.
+        t2 = tau * tau
+        t3 = t2 * tau
+        t4 = t3 * tau
+        t5 = t4 * tau
         d00 = -30 * t2 + 60 * t3 - 30 * t4
-        d10 = 1 - 18 * t2 + 32 * t3 - 15 * t4
-        d01 = -d00
-        d11 = -12 * t2 + 28 * t3 - 15 * t4
         a00 = -60 * tau + 180 * t2 - 120 * t3
-        a10 = -36 * tau + 96 * t2 - 60 * t3
-        a01 = -a00
-        a11 = -24 * tau + 84 * t2 - 60 * t3
-        pos = h00 * p0 + h10 * v0 + h01 * p1 + h11 * v1
-        vel = (d00 * p0 + d10 * v0 + d01 * p1 + d11 * v1) / T
-        acc = (a00 * p0 + a10 * v0 + a01 * p1 + a11 * v1) / (T * T)
+        iT = 1.0 / T
+        iT2 = iT * iT
+        basis = np.array([
+            [1 - 10 * t3 + 15 * t4 - 6 * t5, tau - 6 * t3 + 8 * t4 - 3 * t5,
+             10 * t3 - 15 * t4 + 6 * t5, -4 * t3 + 7 * t4 - 3 * t5],
+            [d00 * iT, (1 - 18 * t2 + 32 * t3 - 15 * t4) * iT, -d00 * iT, (-12 * t2 + 28 * t3 - 15 * t4) * iT],
+            [a00 * iT2, (-36 * tau + 96 * t2 - 60 * t3) * iT2, -a00 * iT2, (-24 * tau + 84 * t2 - 60 * t3) * iT2],
+        ])
+        pos, vel, acc = basis @ self._hermite[k]
         return pos, vel, acc
 
     def _eval_orientation(self, t: float) -> tuple[Vec, Vec]:
