@@ -154,7 +154,13 @@ class MissionIk:
             gc.collect()
 
     def _warm_up_steps(self) -> None:
-        from companion.control.records import frame_transforms, safety_margins, task_records
+        from companion.control.records import (
+            frame_transforms,
+            safety_margins,
+            task_records,
+            task_rows,
+            task_statics,
+        )
 
         warm_up()
         cfg = self.config
@@ -162,11 +168,13 @@ class MissionIk:
         zeta_u = np.zeros(self.system.uncontrolled_idx.size) if self.system.uncontrolled_idx.size else None
         self.start_execution(x0)
         types = {t.name: t.type for t in self.mission.tasks}
+        statics = task_statics(self.hierarchy.tasks, types)
         for k in range(2):
             sol = self.step(0.01 * k, x0, zeta_u)
             margins = safety_margins(sol, self.hierarchy.tasks)
             min(margins.values(), default=math.inf)
             task_records(sol, self.hierarchy.tasks, types)
+            task_rows(sol, statics)
             _ = sol.active, sol.zeta[0:3]
         frame_transforms(cfg)
         for ref in self.references:

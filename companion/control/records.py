@@ -13,7 +13,7 @@ from companion.flightlog import TaskRecord, Transform
 from companion.tpik import Solution, Task
 from companion.tpik.configuration import RobotConfiguration
 
-__all__ = ["task_records", "safety_margins", "frame_transforms", "SAFETY_TOLERANCE"]
+__all__ = ["task_records", "task_rows", "task_statics", "TaskStatics", "safety_margins", "frame_transforms", "SAFETY_TOLERANCE"]
 
 #: How far past a safety threshold a set-based task may be measured before the loop fails safe,
 #: in the task's unit (rad or m). The discrete loop can overshoot by about dt * sigma_dot_max
@@ -40,6 +40,31 @@ def task_records(solution: Solution, tasks: Iterable[Task], types: dict[str, str
                 active=bool(r.active),
             )
         )
+    return out
+
+
+#: What a task's ``/tasks`` row says that does not change from step to step: name, type, role,
+#: cooperation, priority (the hierarchy is built once per mission).
+TaskStatics = tuple[tuple[str, str, str, str, int], ...]
+
+
+def task_statics(tasks: Iterable[Task], types: dict[str, str]) -> TaskStatics:
+    """The unchanging part of every task's ``/tasks`` row (see :func:`task_rows`)."""
+    return tuple((t.name, types.get(t.name, type(t).__name__), t.role.name.lower(),
+                  t.cooperation.name.lower(), int(t.priority)) for t in tasks)
+
+
+def task_rows(solution: Solution, statics: TaskStatics) -> list[dict[str, object]]:
+    """The ``/tasks`` rows of a step (the fields of :class:`companion.flightlog.TaskRecord`, as
+    dicts), the unchanging fields taken from ``statics``: what :func:`task_records` gives, built
+    without a record object and an enum lookup per task per step (the control loop's case)."""
+    results = solution.tasks
+    out = []
+    for name, type_, role, coop, prio in statics:
+        r = results[name]
+        out.append({"name": name, "type": type_, "role": role, "cooperation": coop, "priority": prio,
+                    "value": r.value.tolist(), "desired": r.desired.tolist(), "error": r.error.tolist(),
+                    "active": bool(r.active)})
     return out
 
 

@@ -20,7 +20,8 @@ from companion.control.records import (
     SAFETY_TOLERANCE,
     frame_transforms,
     safety_margins,
-    task_records,
+    task_rows,
+    task_statics,
 )
 from companion.events import EventCode
 from companion.flightlog import FlightLogWriter
@@ -74,6 +75,7 @@ class StepRecorder:
         self.log = log
         self.ik = ik
         self.types = {t.name: t.type for t in ik.mission.tasks}
+        self._statics = task_statics(ik.hierarchy.tasks, self.types)
         self.tf_every = tf_every
         self.step = 0
         self.min_margin = math.inf
@@ -89,7 +91,7 @@ class StepRecorder:
         """Log the step; returns the smallest safety margin of this step (``margins``: the
         step's :func:`safety_margins`, if the caller has them already)."""
         hierarchy_tasks = self.ik.hierarchy.tasks
-        self.log.tasks(t_s, self.step, phase, task_records(sol, hierarchy_tasks, self.types))
+        self.log.tasks(t_s, self.step, phase, task_rows(sol, self._statics))
         if self.step % self.tf_every == 0:
             self.log.transforms(t_s, frame_transforms(self.ik.config))
         if margins is None:
