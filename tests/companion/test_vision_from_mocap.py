@@ -24,7 +24,7 @@ import numpy as np
 from aerial_interfaces.bus import Clock, open_session
 from aerial_interfaces.frames import euler_zyx_to_quat
 from companion.control.aerial import forward_vision
-from companion.estimation import StateEstimator, attach_to_link
+from companion.estimation import EstimatorConfig, StateEstimator, attach_to_link
 from companion.link import VehicleLink
 from companion.mocap_client import MocapClient
 from tests.support.mini_px4 import MiniPx4
@@ -69,8 +69,15 @@ def test_the_autopilot_receives_the_mocap_sample_not_the_fused_estimate():
     client = None
     try:
         link.wait_vehicle(timeout_s=10)
-        est = StateEstimator(clock=clock)
+        # PX4's ATTITUDE stays the estimate's attitude for the whole test however the machine
+        # schedules this process (the 0.2 s default falls back to the mocap attitude: the
+        # fallback has its own tests), and the first sample is taken once one has come
+        est = StateEstimator(EstimatorConfig(attitude_timeout_s=3600.0), clock=clock)
         detach = attach_to_link(est, link.connection, clock)
+        deadline = time.monotonic() + 30
+        while est.stats().attitude_samples == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert est.stats().attitude_samples > 0, "no ATTITUDE from the MiniPx4 in 30 s"
         client = MocapClient(session, est, clock, namespace=ns, pumped=True)
         sent = []
         estimates = []
@@ -104,6 +111,7 @@ def test_the_autopilot_receives_the_mocap_sample_not_the_fused_estimate():
             # the capture stamp, not the send time and not the estimate's time
             assert m.usec == round(sample.stamp * 1e6)
             # ... and it is not the fused estimate: PX4's ATTITUDE (level) is in that one
+            assert e.attitude_source == "autopilot"
             q_est = np.asarray(e.quaternion_wxyz)
             q_sample = euler_zyx_to_quat(roll, pitch, yaw)
             assert abs(abs(float(np.dot(q_est, q_sample))) - 1.0) > 1e-4
