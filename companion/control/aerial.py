@@ -252,6 +252,7 @@ class AerialRunner:
         self._truth_t = -1.0
         self._truth_new = False
         self._tick_t: float | None = None
+        self._ended_tick_t: float | None = None  # the lockstep tick _end_tick has ended
 
     def _close(self) -> None:
         for closer in ("ticks", "link", "mocap", "arms"):
@@ -394,8 +395,18 @@ class AerialRunner:
         forward_vision(self.mocap, self.link.vision)
 
     def _end_tick(self) -> None:
-        """The tick's last act: keep PX4's offboard watchdog fed (the stream rate, in the loop's
-        time), then, in lockstep, tell the simulator this tick is done and what it sent."""
+        """The tick's last output: keep PX4's offboard watchdog fed (the stream rate, in the
+        loop's time), then, in lockstep, tell the simulator this tick is done and what it sent.
+
+        Once per tick: a step that has sent everything it will send for its tick ends the tick
+        at once (execute: right after the setpoint and the arm commands), and logs after that,
+        while the simulator and the arm emulator get on with the next tick (the log is off the
+        lockstep's critical path; its content and order are unchanged). The call at the next
+        tick is then a no-op."""
+        tick_key = self._tick_t if self.lockstep else None
+        if tick_key is not None and tick_key == self._ended_tick_t:
+            return
+        self._ended_tick_t = tick_key
         off = self.link.offboard
         if off.setpoint is not None:
             off.keep_alive()
@@ -1112,6 +1123,7 @@ class AerialRunner:
                 if advance:
                     self._t_exec += self.dt
                 t_phase += self.dt
+            self._end_tick()  # everything this tick sends is out: the logs follow, off the turn
             rec.record(now, self._t_exec, name, sol, margins)
             self._log_state(est)
             wall1 = time.monotonic()
