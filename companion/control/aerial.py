@@ -253,6 +253,7 @@ class AerialRunner:
         self._truth_new = False
         self._tick_t: float | None = None
         self._ended_tick_t: float | None = None  # the lockstep tick _end_tick has ended
+        self._ended_sent: tuple[Any, dict[str, int]] | None = None  # what its ack named
 
     def _close(self) -> None:
         for closer in ("ticks", "link", "mocap", "arms"):
@@ -389,7 +390,6 @@ class AerialRunner:
         self._forward_vision()
         self.link.connection.service()
         self.requests.poll()
-        self._log_truth()
 
     def _forward_vision(self) -> None:
         forward_vision(self.mocap, self.link.vision)
@@ -402,20 +402,24 @@ class AerialRunner:
         at once (execute: right after the setpoint and the arm commands), and logs after that,
         while the simulator and the arm emulator get on with the next tick (the log is off the
         lockstep's critical path; its content and order are unchanged). The call at the next
-        tick is then a no-op."""
-        tick_key = self._tick_t if self.lockstep else None
-        if tick_key is not None and tick_key == self._ended_tick_t:
-            return
-        self._ended_tick_t = tick_key
+        tick is then a no-op, unless something was sent in between (an error path after the
+        step's end): then the tick is acknowledged again, naming it."""
+        conn = self.link.connection
+        if self.lockstep and self._tick_t is not None and self._ended_tick_t == self._tick_t:
+            if (conn.last_sent_seq, self.arms.last_command_seq()) == self._ended_sent:
+                return
         off = self.link.offboard
         if off.setpoint is not None:
             off.keep_alive()
         if self.lockstep and self._tick_t is not None:
-            conn = self.link.connection
             seq = conn.last_sent_seq
+            arm_seqs = self.arms.last_command_seq()
             self.ticks.ack(self._tick_t,
                            mavlink=None if seq is None else (conn.system_id, conn.component_id, seq),
-                           arm_command_seq=self.arms.last_command_seq())
+                           arm_command_seq=arm_seqs)
+            self._ended_tick_t, self._ended_sent = self._tick_t, (seq, arm_seqs)
+        # the simulator's ground truth pumped at this tick, logged once the tick's outputs are out
+        self._log_truth()
 
     def _first_tick(self) -> float:
         """The loop's first tick (lockstep: the tick the simulator holds for it; else now). Only
