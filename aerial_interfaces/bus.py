@@ -434,6 +434,23 @@ def encode_json(obj: dict[str, Any]) -> bytes:
     return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode("utf-8")
 
 
+def encode_json_fast(obj: dict[str, Any]) -> bytes:
+    """:func:`encode_json`'s contract (NaN and infinity refused with ``ValueError``) through
+    orjson, 3-5x faster on the per-tick payloads (clock samples, acks, arm commands, mocap). The
+    values are the same; the bytes may not be (orjson writes 1e-05 as 1e-5), so it is for
+    payloads that are parsed, never compared as bytes. orjson writes a non-finite float as
+    ``null``: any ``null`` in its output, and anything orjson does not encode (a numpy scalar,
+    an integer over 64 bits), sends the payload down :func:`encode_json`, which refuses the
+    non-finite value (and writes a legitimate ``None`` as ``null``)."""
+    try:
+        data = orjson.dumps(obj)
+    except TypeError:
+        return encode_json(obj)
+    if b"null" in data:
+        return encode_json(obj)
+    return data
+
+
 # --------------------------------------------------------------------------------------------
 # Simulation clock: the simulator publishes {"sim_time_s": t, "speed": K} on {ns}/clock.
 # --------------------------------------------------------------------------------------------

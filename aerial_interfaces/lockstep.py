@@ -36,13 +36,12 @@ Zenoh data (clock, acks, mocap, arm bus) is reliable and is waited for without a
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from aerial_interfaces.bus import DropReason, PayloadError, decode_json_object
+from aerial_interfaces.bus import DropReason, PayloadError, decode_json_object, encode_json_fast
 
 __all__ = [
     "ARMS_EMULATOR_PEER",
@@ -145,7 +144,7 @@ class TurnAck:
 
 
 def encode_turn_ack(ack: TurnAck) -> bytes:
-    return json.dumps(ack.to_json(), separators=(",", ":")).encode()
+    return encode_json_fast(ack.to_json())
 
 
 def decode_turn_ack(payload: bytes | bytearray | memoryview, key: str = "clock/ack") -> TurnAck:

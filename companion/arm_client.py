@@ -48,7 +48,7 @@ from aerial_interfaces.bus import (
     IntakeDrops,
     Keys,
     PayloadError,
-    encode_json,
+    encode_json_fast,
 )
 
 __all__ = ["ArmClient", "ArmHealth"]
@@ -186,7 +186,7 @@ class ArmClient:
             s.command = new
             s.command_time_s = now
         # outside the lock: a put that waits on the network never stalls the state callbacks
-        self._publishers[side].put(encode_json(cmd.to_json()))
+        self._publishers[side].put(encode_json_fast(cmd.to_json()))
         return cmd
 
     def hold(self, side: str) -> ArmCommand | None:

@@ -93,7 +93,7 @@ from aerial_interfaces.bus import (
     Keys,
     declare_intake_drops_queryable,
     decode_json_object,
-    encode_json,
+    encode_json_fast,
     open_session,
     validate_namespace,
 )
@@ -427,7 +427,7 @@ class SimServer:
     def _put(self, publisher, payload: dict[str, Any], counter: str) -> None:
         """Publish ``payload`` and count it in ``counter`` (errors in ``zenoh_put_errors``)."""
         try:
-            publisher.put(encode_json(payload))
+            publisher.put(encode_json_fast(payload))
         except Exception:
             self.counters["zenoh_put_errors"] += 1
             return
