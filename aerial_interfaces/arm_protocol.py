@@ -176,6 +176,12 @@ class CommandRejected(PayloadError):
 
 def _finite_list(obj: dict[str, Any], name: str, key: str, length: int) -> tuple[float, ...]:
     value = obj.get(name)
+    # the common case in one pass: a list of `length` floats or integers (no bool), all finite
+    # (their sum is finite only then, or when it overflows: that case goes the long way too)
+    if type(value) is list and len(value) == length and all(type(v) is float or type(v) is int for v in value):
+        values = tuple(map(float, value))
+        if math.isfinite(sum(values)):
+            return values
     if not isinstance(value, list):
         raise CommandRejected("malformed", f"{key}: field {name!r} must be a list of {length} numbers, got {value!r}",
                               DropReason.WRONG_TYPE if name in obj else DropReason.MISSING_FIELD)
