@@ -1,6 +1,7 @@
 """Deterministic lockstep: the same mission and seed give the same bytes, whatever the load.
 
-`companion sim` flies a short mission through the three real processes (vehicle-sim, arms-emulator,
+`companion sim` flies a short mission (missions/takeoff_arms_land.yaml with its execute and hold
+shortened, tests.support.missions: every phase, 30 s of sim time) through the three real processes (vehicle-sim, arms-emulator,
 the companion) in lockstep, twice with the same --seed: once on the machine as it is, once with a
 busy loop taking a core (and a different --speed). The payloads of the six topics that carry no
 wall-clock value must be identical, in the same order, with the same log times; and every control
@@ -18,12 +19,12 @@ import orjson
 import pytest
 from mcap.reader import make_reader
 
-from tests.support.processes import BIN, REPO
+from tests.support.missions import short_takeoff_arms_land
+from tests.support.processes import BIN
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 
 SIX = ["/tasks", "/setpoint/vehicle", "/setpoint/joints", "/state/estimate", "/state/joints", "/truth"]
-MISSION = REPO / "missions" / "takeoff_arms_land.yaml"
 
 
 def payloads(path: Path) -> dict[str, list[tuple[int, bytes]]]:
@@ -41,7 +42,7 @@ def fly(tmp: Path, name: str, speed: str, *, busy: bool) -> Path:
         hog = subprocess.Popen([sys.executable, "-c", "while True: pass"])
     try:
         proc = subprocess.run(
-            [str(BIN / "companion"), "sim", str(MISSION), "--seed", "11", "--speed", speed,
+            [str(BIN / "companion"), "sim", str(short_takeoff_arms_land(tmp)), "--seed", "11", "--speed", speed,
              "--log", str(log), "--no-live"],
             capture_output=True, text=True, timeout=600, cwd=tmp,
         )

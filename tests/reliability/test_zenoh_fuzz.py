@@ -653,10 +653,6 @@ FUZZ_PEER = "fuzz"
 #: The fuzz starts at the first tick at or after this sim time: in the execute phase of the
 #: mission flown (10.97 s to 14.97 s; the test checks it on the log).
 FUZZ_FROM_S = 12.0
-#: missions/takeoff_arms_land.yaml with a shorter execute (4 s, not 10 s) and hold (1 s, not 3 s):
-#: the same flight, 8 s of sim time less.
-SHORTER_PHASES = (("{type: execute, duration_s: 10}", "{type: execute, duration_s: 4}"),
-                  ("{type: hold, duration_s: 3}", "{type: hold, duration_s: 1}"))
 #: Hostile payloads published per tick held, and at most this many arm states per side (the
 #: simulator's arm-state ring channel holds ARM_STATE_QUEUE = 64 per side between two drains).
 CHUNK, MAX_ARM_STATES_PER_SIDE = 100, 40
@@ -688,7 +684,7 @@ def _numbers(m: Any) -> list[float]:
 def test_companion_process_drops_and_counts_every_hostile_payload_in_flight(tmp_path: Path) -> None:
     """The companion as a real process (``companion run``, tests/e2e/stack.py: vehicle-sim,
     arms-emulator and the companion, lockstep) flies missions/takeoff_arms_land.yaml (its execute
-    and hold phases shorter, SHORTER_PHASES); in its
+    and hold phases shorter, tests.support.missions.SHORTER_PHASES); in its
     execute phase 10,000 hostile payloads are published on its intakes ``{ns}/mocap/pose``
     (``mocap_pose``), ``{ns}/arms/{left,right}/state`` (``arm_state``; the simulator takes them
     too) and ``{ns}/clock`` (``clock``; the arm emulator takes them too). (``arm_info`` is not
@@ -706,14 +702,10 @@ def test_companion_process_drops_and_counts_every_hostile_payload_in_flight(tmp_
     (it flies), and subscribed before (it joins the lockstep, at sim time 0, only after)."""
     from companion.flightlog import read_log
     from tests.e2e.stack import LockstepPeer, Stack
+    from tests.support.missions import short_takeoff_arms_land
     from tests.support.processes import REPO
 
-    text = (REPO / "missions" / "takeoff_arms_land.yaml").read_text()
-    for long, short in SHORTER_PHASES:
-        assert text.count(long) == 1, long
-        text = text.replace(long, short)
-    mission = tmp_path / "takeoff_arms_land_short.yaml"
-    mission.write_text(text)
+    mission = short_takeoff_arms_land(tmp_path)
     stack = Stack(tmp_path, sim_args=["--lockstep-peers", FUZZ_PEER])
     keys = Keys(stack.namespace)
     log_path = tmp_path / "fuzz.mcap"
