@@ -457,21 +457,13 @@ def _link_flight(tmp_path: Path) -> None:
 
 # ---------------------------------------------------------------------------------------------
 def test_stuck_servo_is_detected_and_fails_safe(tmp_path: Path) -> None:
-    """The left elbow (left:3, which the demo's end-effector path moves by ~1.3 rad each time)
-    jams 30 s after the emulator's start, in execute (the failsafe event names its phase)."""
+    """The left elbow (left:3, which the demo's end-effector path moves by ~1.3 rad on its way
+    out, over the first 3 s of execute) jams 12 s after the first lockstep tick, 1 s into execute
+    (which starts at 10.97 s of sim time in every run: in lockstep the jam's time is sim time,
+    counted from the first tick, whatever the start-up took); the failsafe event names its phase."""
     log_path = tmp_path / "stuck.mcap"
-    # the demo with its end-effector path flown three times (27 s of execute), so that the jam
-    # falls in execute however long the start-up takes on a loaded machine
-    mission = tmp_path / "stuck.yaml"
-    text = DEMO.read_text()
-    path = "      - {t_s: 9.0, position: [0.0, 0.0, 0.0]}\n"
-    assert path in text and "{type: execute, duration_s: 10}" in text
-    more = "".join(f"      - {{t_s: {9.0 * k + 3.0}, position: [0.15, 0.0, 0.10]}}\n"
-                   f"      - {{t_s: {9.0 * k + 6.0}, position: [0.15, 0.05, 0.10]}}\n"
-                   f"      - {{t_s: {9.0 * k + 9.0}, position: [0.0, 0.0, 0.0]}}\n" for k in (1, 2))
-    mission.write_text(text.replace(path, path + more).replace("{type: execute, duration_s: 10}",
-                                                               "{type: execute, duration_s: 27}"))
-    jam_s = 30.0
+    mission = DEMO
+    jam_s = 12.0
     stack = Stack(tmp_path,
                   arms_args=["--stuck-joint=left:3", f"--stuck-after-s={jam_s}"])
     try:
