@@ -10,8 +10,9 @@ description: >
   Hexarotor with the dual arm (section 6.4): joint limits on the 8 arm joints, 4 virtual walls
   (between the arms, between arms and vehicle), global pose of the left end effector on a path,
   field of view of the right camera toward the left end effector, centre of mass, manipulability.
-  The path sweeps the left end effector to the left and forward, so the right arm's shoulder
-  has to turn to keep it in view until its joint limit activates and holds (as in Fig. 3).
+  The path sweeps the left end effector to the left and forward; the right arm, whose camera
+  looks across the body at it, holds its shoulder yaw and elbow pitch on their limits (two
+  right-arm joint limits, as in Fig. 3) while no wall and no left-arm limit activates.
 source: >
   Paper: hierarchy and levels of section 6.4 (levels 1-6 given explicitly: Table 1 would merge
   joint limits with walls and centre of mass with manipulability); gains of Table 4 (joint limits
@@ -22,9 +23,11 @@ source: >
   is when execution starts), its timing and the 30 s of execution; joint-limit thresholds (safety
   5 deg, activation 10 deg inside Table 2's ranges); wall planes (y_V = 0 between the arms,
   z_V = -0.10 m below the body; safety 3 cm, activation 6 cm), as
-  companion.models.hierarchies; the initial arm joints (elbows bent, forearms turned inward:
-  the left arm as AerialConfiguration.nominal_state(), the right arm
-  solved offline so that its camera looks at the left end effector); the altitude 1.5 m; base weight 1000 against 1 for the arm
+  companion.models.hierarchies; the initial arm joints (searched offline on the kinematic model
+  in closed loop, then confirmed by flights of the whole stack: the right arm's camera 15 deg
+  from the left end effector, its shoulder yaw and elbow close to their upper and lower limits
+  so that keeping the left end effector in view drives both onto them, its end effector well
+  clear of the walls; the left arm far from its limits); the altitude 1.5 m; base weight 1000 against 1 for the arm
   joints (section 5.2 penalises the base heuristically; with 10 the tight global-pose loop closed
   through the simulated vehicle, which tracks its setpoints with a lag the kinematic IK does not
   model, oscillates at 20 deg of tilt and 0.3 m of error; with 1000 the arms do the motion and
@@ -45,15 +48,20 @@ weights:
   right_arm: 1
 
 initial:
-  joints:           # rad; reached from the take-off pose (shoulder roll 90 deg) during move_to_start
-    left_shoulder_pitch: -0.3
-    left_shoulder_roll: 0.15
-    left_shoulder_yaw: 0.3
-    left_elbow_pitch: -1.2
-    right_shoulder_pitch: -0.19   # right arm: camera axis 5.7 deg from the left end effector, the
-    right_shoulder_roll: 0.64     # right end effector 8 cm from the wall between the arms, every
-    right_shoulder_yaw: 1.08      # joint >= 13 deg inside its activation thresholds (solved
-    right_elbow_pitch: -1.94      # offline on the model)
+  joints:           # rad; reached from the take-off pose (shoulder roll 90 deg) during move_to_start.
+    # Searched offline on the kinematic model (closed loop of this hierarchy), then confirmed in
+    # the full stack: the right camera 15 deg from the left end effector, the right shoulder yaw
+    # 13 deg and the elbow 5 deg from their activation thresholds (the camera has to look across
+    # the body, which drives both onto their limits), its end effector 12 cm from the wall
+    # between the arms; the left arm 50 deg or more inside every activation threshold.
+    left_shoulder_pitch: -0.059
+    left_shoulder_roll: 0.704
+    left_shoulder_yaw: 0.166
+    left_elbow_pitch: -0.872
+    right_shoulder_pitch: -1.23
+    right_shoulder_roll: 0.886
+    right_shoulder_yaw: -1.177
+    right_elbow_pitch: 2.091
 
 tasks:
   # --- level 1, safety (eq. 20-22): the four joints of both arms (section 6.4 item 1), Table 4 gain 2.

@@ -92,6 +92,12 @@ class MissionLog:
         v = self[name].value[:, 0]
         return np.minimum(v - th["lower_safety"], th["upper_safety"] - v)
 
+    def truth_times_s(self) -> np.ndarray:
+        """The times of the /truth samples that carry both arms' joints (those of
+        :meth:`truth_joint_margins`)."""
+        truth = self.log.topic("/truth").messages
+        return np.array([m["t"] for m in truth if all(len(m["joints"][s]["position"]) == 4 for s in ("left", "right"))])
+
     def truth_joint_margins(self) -> dict[str, np.ndarray]:
         """Per joint-limit task: the safety margin of the servo states logged in /truth."""
         truth = self.log.topic("/truth").messages
@@ -106,7 +112,11 @@ class MissionLog:
             if idx is None:
                 continue
             vals = np.array(
-                [m["joints"][side]["position"][idx] for m in truth if len(m["joints"][side]["position"]) == 4]
+                [
+                    m["joints"][side]["position"][idx]
+                    for m in truth
+                    if all(len(m["joints"][s]["position"]) == 4 for s in ("left", "right"))
+                ]
             )
             th = self.thresholds(name)
             out[name] = np.minimum(vals - th["lower_safety"], th["upper_safety"] - vals)
@@ -128,6 +138,18 @@ class MissionLog:
             best = max(best, run)
         dt = np.median(np.diff(s.t_s)) if s.t_s.size > 1 else 0.0
         return float(best * dt)
+
+    def longest_active_window_s(self, name: str) -> tuple[float, float]:
+        """(first, last) log time of the task's longest run of active steps; (nan, nan) if never."""
+        s = self[name]
+        best, best_end, run = 0, -1, 0
+        for i, a in enumerate(s.active):
+            run = run + 1 if a else 0
+            if run > best:
+                best, best_end = run, i
+        if best == 0:
+            return math.nan, math.nan
+        return float(s.t_s[best_end - best + 1]), float(s.t_s[best_end])
 
 
 _AERIAL_JOINT_ORDER = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow_pitch")

@@ -248,11 +248,8 @@ def test_aerial_case1_right_arm_joint_limit_activates_and_holds(aerial1: Run) ->
 
 
 #: Measured on the worktree's missions with the paper's release rule (issue 13): not reproduced yet.
-#: From every right-arm start tried, the manipulability (gain 20) and centre-of-mass tasks turn the
-#: right shoulder roll inward and bring the right end effector onto wall_between_arms_right within
-#: 0.1-0.6 s, and only the elbow limit activates. The assertions are the paper's claims; strict
-#: xfail so that the suite says when a mission starts reproducing them.
-PAPER_6_4_NOT_REPRODUCED = "6.4: one right-arm joint limit (elbow) and wall_between_arms_right activate (issue 13)"
+#: The assertions are the paper's claims; strict xfail so that the suite says when a mission
+#: starts reproducing them.
 PAPER_6_5_NOT_REPRODUCED = (
     "6.5: only wall_between_arms_right activates (seed 0, as the test flies: held 13.4 s, 14 "
     "switches; seed 11 on the fidelity branch: 5.6-6.0 s, 7 toggles); the left wall never (11.2 / "
@@ -261,7 +258,6 @@ PAPER_6_5_NOT_REPRODUCED = (
 )
 
 
-@pytest.mark.xfail(reason=PAPER_6_4_NOT_REPRODUCED, strict=True)
 def test_aerial_case1_paper_activations(aerial1: Run) -> None:
     """Fig. 3: two joints of the right arm reach their limits and hold them; the virtual walls
     and the joint limits of the left arm never activate (judged on the log and on /truth)."""
@@ -273,9 +269,14 @@ def test_aerial_case1_paper_activations(aerial1: Run) -> None:
           [n for n in never if spans[n] > 0])
     assert len(right) >= 2, spans
     assert all(spans[n] == 0.0 for n in never), {n: spans[n] for n in never}
-    truth = L.truth_joint_margins()
-    for n in right:  # held on the servos too: the /truth joint sits at its safety threshold
-        assert abs(float(truth[n][-1])) < AERIAL_SAFETY_TOL, (n, float(truth[n][-1]))
+    truth, t_truth = L.truth_joint_margins(), L.truth_times_s()
+    for n in right:  # held on the servos too: the /truth joint sits at its safety threshold over
+        # the last 3/4 of the longest hold (the servos settle onto it; after the execution the
+        # arms go to the landing pose, so the log's last /truth sample says nothing of the hold)
+        a, b = L.longest_active_window_s(n)
+        w = (t_truth >= a + 0.25 * (b - a)) & (t_truth <= b)
+        assert np.count_nonzero(w) >= 10, (n, a, b)
+        assert np.abs(truth[n][w]).max() < AERIAL_SAFETY_TOL, (n, float(np.abs(truth[n][w]).max()))
 
 
 def test_aerial_case1_optimization_tasks(aerial1: Run) -> None:
