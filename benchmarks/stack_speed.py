@@ -12,6 +12,8 @@ the default, as fast as the processes allow) ``--runs`` times and, for each run,
 * the CPU time of each of the three processes (utime + stime from /proc/PID/stat, sampled every
   0.2 s until each exits) in ms per simulated second: K times that, summed, is the number of
   cores the stack needs at speed K;
+* the context switches of each process (all its threads, voluntary and involuntary, from
+  /proc/PID/task/*/status, sampled the same way) per simulated second: the wake-ups a tick costs;
 * from the log's ``/timing``: deadline misses, the control rate achieved in execute (Hz of sim
   time; the mission asks for ``rates.control_hz``), the step's wall time (p50, p99), and the wall
   time per control step of the whole run (wall / steps: what a tick costs the stack);
@@ -56,6 +58,25 @@ def _cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / TICKS_PER_S  # utime, stime
 
 
+def _context_switches(pid: int) -> int | None:
+    """Voluntary + involuntary context switches of every thread of ``pid`` so far (a thread that
+    has exited is no longer counted: sampled until the process exits, the maximum is kept)."""
+    total = 0
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return None
+    for tid in tids:
+        try:
+            with open(f"/proc/{pid}/task/{tid}/status") as f:
+                for line in f:
+                    if line.startswith(("voluntary_ctxt_switches", "nonvoluntary_ctxt_switches")):
+                        total += int(line.split()[1])
+        except OSError:
+            continue
+    return total
+
+
 def _name(pid: int) -> str | None:
     try:
         with open(f"/proc/{pid}/cmdline", "rb") as f:
@@ -89,11 +110,15 @@ def one_run(mission: Path, speed: str, workdir: Path, k: int, fraction: float, l
                              *([] if seed is None else ["--seed", str(seed)])],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=REPO)
     cpu: dict[str, float] = {}
+    switches: dict[str, int] = {}
     while proc.poll() is None:
         for pid in [proc.pid, *_children(proc.pid)]:
             name, used = _name(pid), _cpu_s(pid)
             if name is not None and used is not None:
                 cpu[name] = max(cpu.get(name, 0.0), used)
+                n_sw = _context_switches(pid)
+                if n_sw is not None:
+                    switches[name] = max(switches.get(name, 0), n_sw)
         time.sleep(0.2)
     wall_total = time.monotonic() - wall0
     out = proc.stdout.read() if proc.stdout else ""
@@ -130,6 +155,9 @@ def one_run(mission: Path, speed: str, workdir: Path, k: int, fraction: float, l
         "speed_achieved_with_startup": round(sim_s / wall_total, 2) if wall_total > 0 else None,
         "wall_ms_per_control_step": round(wall_s / steps * 1000.0, 2) if steps else None,
         "cpu_core_s_per_sim_s": round(sum(cpu.values()) / sim_s, 3),
+        # thread wake-ups and preemptions (all threads: Python, Zenoh's, the flush thread), per
+        # simulated second; / 100 = per 10 ms lockstep tick
+        "context_switches_per_sim_s": {k2: round(v / sim_s) for k2, v in sorted(switches.items())},
         "cores_needed_at_speed": None if speed == "max" else round(sum(cpu.values()) / sim_s * float(speed), 2),
         "failsafes": re.findall(r"failsafes?: ([a-z_, ]+)", result),
     })
@@ -168,6 +196,9 @@ def main() -> int:
             "cpu_core_s_per_sim_s": statistics.median(r["cpu_core_s_per_sim_s"] for r in ok),
             "cpu_ms_per_sim_s": {k: statistics.median(r["cpu_ms_per_sim_s"].get(k, 0.0) for r in ok)
                                  for k in ("companion", "vehicle-sim", "arms-emulator")},
+            "context_switches_per_sim_s": {
+                k: statistics.median(r["context_switches_per_sim_s"].get(k, 0) for r in ok)
+                for k in ("companion", "vehicle-sim", "arms-emulator")},
         }
     succeeded = sum(1 for r in runs if r["exit_code"] == 0)
     met = sum(1 for r in ok if r["exit_code"] == 0 and r["criterion_met"])
