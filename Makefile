@@ -53,6 +53,7 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/mocap_to_setpoint.py
 	$(BIN)/python benchmarks/sim_cpu.py
 	$(BIN)/python benchmarks/arms_cpu.py
+	$(BIN)/python benchmarks/zenoh_messages.py
 	$(BIN)/python benchmarks/stack_speed.py --speed max --runs 1
 
 lint: $(STAMP)
