@@ -29,21 +29,15 @@ import threading
 import time
 import uuid
 
+from procstat import cpu_s  # benchmarks/procstat.py (run as a script: its folder is on sys.path)
+
 from aerial_interfaces.arm_protocol import HOME_POSITION_RAD, decode_state
 from aerial_interfaces.bus import ARM_SIDES, Keys, encode_json, open_session
 from companion.control.procs import free_port
 
 CLOCK_PERIOD_S = 0.01
 """Sim time between clock samples and between the commands of one arm [s] (100 Hz)."""
-_CLK_TCK = os.sysconf("SC_CLK_TCK")
 
-
-
-def _cpu_s(pid: int) -> float:
-    """User + system CPU time of process ``pid`` (all its threads) [s]."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime, stime (fields 14, 15)
 
 
 def measure(speed: float, sim_s: float, warmup_sim_s: float = 2.0) -> dict[str, float]:
@@ -96,7 +90,7 @@ def measure(speed: float, sim_s: float, warmup_sim_s: float = 2.0) -> dict[str, 
                 time.sleep(wait)
             t = t0_sim + k * CLOCK_PERIOD_S
             if k == n_warmup:
-                cpu0 = _cpu_s(proc.pid)
+                cpu0 = cpu_s(proc.pid)
                 with lock:
                     counts0 = dict(received)
             clock_pub.put(encode_json({"sim_time_s": round(t, 9), "speed": float(speed), "seq": k}))
@@ -108,7 +102,7 @@ def measure(speed: float, sim_s: float, warmup_sim_s: float = 2.0) -> dict[str, 
                 cmd_pubs[side].put(encode_json({"seq": k, "stamp": t, "position": pos, "velocity": vel}))
             if k >= n_warmup:
                 sent += 1
-        cpu1 = _cpu_s(proc.pid)
+        cpu1 = cpu_s(proc.pid)
         wall_s = time.monotonic() - wall0
         with lock:
             counts1 = dict(received)

@@ -35,6 +35,7 @@ import uuid
 from pathlib import Path
 
 os.environ.setdefault("MAVLINK20", "1")
+from procstat import cpu_s  # noqa: E402  (benchmarks/procstat.py; its folder is on sys.path)
 from pymavlink.dialects.v20 import common as M  # noqa: E402
 
 from aerial_interfaces.arm_protocol import COUNTER_NAMES, ArmState, ArmStatus  # noqa: E402
@@ -45,15 +46,7 @@ REPO = Path(__file__).resolve().parents[1]
 POS_MASK = 0x9F8  # position + yaw (MAVSDK / MAVROS)
 OFFBOARD = 0x60000
 LOITER = 0x3040000
-_TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 
-
-
-def _cpu_s(pid: int) -> float:
-    """utime + stime of the process (all threads) [s]."""
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / _TICKS_PER_S
 
 
 def _sim_command() -> list[str]:
@@ -157,9 +150,9 @@ def run_once(speed: float, warmup_s: float, sim_s: float, log_dir: Path,
         t = json.loads(sample.payload.to_bytes())["sim_time_s"]
         state["t"] = t
         if "t0" not in window and t >= warmup_s:
-            window["cpu0"], window["t0"], window["wall0"] = _cpu_s(proc.pid), t, time.monotonic()
+            window["cpu0"], window["t0"], window["wall0"] = cpu_s(proc.pid), t, time.monotonic()
         elif "t0" in window and "t1" not in window and t >= window["t0"] + sim_s:
-            window["cpu1"], window["t1"], window["wall1"] = _cpu_s(proc.pid), t, time.monotonic()
+            window["cpu1"], window["t1"], window["wall1"] = cpu_s(proc.pid), t, time.monotonic()
             done.set()
             return
         state["seq"] += 1

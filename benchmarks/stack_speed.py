@@ -41,40 +41,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from goals import judge  # noqa: E402  (benchmarks/goals.py; run as a script, its folder is on sys.path)
+from goals import judge  # benchmarks/goals.py (run as a script: its folder is on sys.path)
+from procstat import context_switches, cpu_s  # benchmarks/procstat.py
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
-
-TICKS_PER_S = os.sysconf("SC_CLK_TCK")
-
-
-def _cpu_s(pid: int) -> float | None:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            fields = f.read().rsplit(")", 1)[1].split()
-    except OSError:
-        return None
-    return (int(fields[11]) + int(fields[12])) / TICKS_PER_S  # utime, stime
-
-
-def _context_switches(pid: int) -> int | None:
-    """Voluntary + involuntary context switches of every thread of ``pid`` so far (a thread that
-    has exited is no longer counted: sampled until the process exits, the maximum is kept)."""
-    total = 0
-    try:
-        tids = os.listdir(f"/proc/{pid}/task")
-    except OSError:
-        return None
-    for tid in tids:
-        try:
-            with open(f"/proc/{pid}/task/{tid}/status") as f:
-                for line in f:
-                    if line.startswith(("voluntary_ctxt_switches", "nonvoluntary_ctxt_switches")):
-                        total += int(line.split()[1])
-        except OSError:
-            continue
-    return total
 
 
 def _name(pid: int) -> str | None:
@@ -113,12 +84,15 @@ def one_run(mission: Path, speed: str, workdir: Path, k: int, fraction: float, l
     switches: dict[str, int] = {}
     while proc.poll() is None:
         for pid in [proc.pid, *_children(proc.pid)]:
-            name, used = _name(pid), _cpu_s(pid)
-            if name is not None and used is not None:
-                cpu[name] = max(cpu.get(name, 0.0), used)
-                n_sw = _context_switches(pid)
-                if n_sw is not None:
-                    switches[name] = max(switches.get(name, 0), n_sw)
+            name = _name(pid)
+            if name is None:
+                continue
+            try:
+                used, n_sw = cpu_s(pid), context_switches(pid)
+            except OSError:  # it has exited since
+                continue
+            cpu[name] = max(cpu.get(name, 0.0), used)
+            switches[name] = max(switches.get(name, 0), n_sw)
         time.sleep(0.2)
     wall_total = time.monotonic() - wall0
     out = proc.stdout.read() if proc.stdout else ""

@@ -44,18 +44,13 @@ import zenoh
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
+from procstat import cpu_s  # noqa: E402  (benchmarks/procstat.py; its folder is on sys.path)
+
 from aerial_interfaces.bus import open_session  # noqa: E402
 from companion.control.procs import free_port  # noqa: E402
 
-TICKS_PER_S = os.sysconf("SC_CLK_TCK")
 #: about the size of an arm state payload
 PAYLOAD = b'{"seq":1234,"stamp":12.34,"position":[0.1,0.2,0.3,0.4],"velocity":[0.0,0.0,0.0,0.0],' + b" " * 300 + b"}"
-
-
-def _cpu_s(pid: int) -> float:
-    with open(f"/proc/{pid}/stat") as f:
-        fields = f.read().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / TICKS_PER_S
 
 
 def _handler(callback, direct: bool):
@@ -121,9 +116,9 @@ def measure(messages: int, direct: bool, rounds: int) -> dict:
                     raise
         for _ in range(200):
             one_round()
-        c0, r0 = time.process_time(), _cpu_s(proc.pid)
+        c0, r0 = time.process_time(), cpu_s(proc.pid)
         rtt = [one_round() for _ in range(rounds)]
-        c1, r1 = time.process_time(), _cpu_s(proc.pid)
+        c1, r1 = time.process_time(), cpu_s(proc.pid)
         for s in subs:
             s.undeclare()
         session.close()

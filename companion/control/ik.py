@@ -157,7 +157,6 @@ class MissionIk:
         from companion.control.records import (
             frame_transforms,
             safety_margins,
-            task_records,
             task_rows,
             task_statics,
         )
@@ -173,7 +172,6 @@ class MissionIk:
             sol = self.step(0.01 * k, x0, zeta_u)
             margins = safety_margins(sol, self.hierarchy.tasks)
             min(margins.values(), default=math.inf)
-            task_records(sol, self.hierarchy.tasks, types)
             task_rows(sol, statics)
             _ = sol.active, sol.zeta[0:3]
         frame_transforms(cfg)

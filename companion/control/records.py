@@ -9,38 +9,16 @@ import numpy as np
 import pinocchio as pin
 
 from aerial_interfaces.frames import matrix_to_quat
-from companion.flightlog import TaskRecord, Transform
+from companion.flightlog import Transform
 from companion.tpik import Solution, Task
 from companion.tpik.configuration import RobotConfiguration
 
-__all__ = ["task_records", "task_rows", "task_statics", "TaskStatics", "safety_margins", "frame_transforms", "SAFETY_TOLERANCE"]
+__all__ = ["task_rows", "task_statics", "TaskStatics", "safety_margins", "frame_transforms", "SAFETY_TOLERANCE"]
 
 #: How far past a safety threshold a set-based task may be measured before the loop fails safe,
 #: in the task's unit (rad or m). The discrete loop can overshoot by about dt * sigma_dot_max
 #: (1.5 rad/s * 0.01 s = 0.015 rad at 100 Hz); more than that is a real violation.
 SAFETY_TOLERANCE = 0.02
-
-
-def task_records(solution: Solution, tasks: Iterable[Task], types: dict[str, str]) -> list[TaskRecord]:
-    """One TaskRecord per task of the hierarchy, from a solution."""
-    results = solution.tasks
-    out = []
-    for t in tasks:
-        r = results[t.name]
-        out.append(
-            TaskRecord(
-                name=t.name,
-                type=types.get(t.name, type(t).__name__),
-                role=t.role.name.lower(),
-                cooperation=t.cooperation.name.lower(),
-                priority=int(t.priority),
-                value=r.value.tolist(),
-                desired=r.desired.tolist(),
-                error=r.error.tolist(),
-                active=bool(r.active),
-            )
-        )
-    return out
 
 
 #: What a task's ``/tasks`` row says that does not change from step to step: name, type, role,
@@ -56,8 +34,8 @@ def task_statics(tasks: Iterable[Task], types: dict[str, str]) -> TaskStatics:
 
 def task_rows(solution: Solution, statics: TaskStatics) -> list[dict[str, object]]:
     """The ``/tasks`` rows of a step (the fields of :class:`companion.flightlog.TaskRecord`, as
-    dicts), the unchanging fields taken from ``statics``: what :func:`task_records` gives, built
-    without a record object and an enum lookup per task per step (the control loop's case)."""
+    dicts), the unchanging fields taken from ``statics``: no record object and no enum lookup per
+    task per step."""
     results = solution.tasks
     out = []
     for name, type_, role, coop, prio in statics:

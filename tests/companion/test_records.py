@@ -1,5 +1,5 @@
-"""The control loop's /tasks rows (records.task_rows, static fields cached once per mission) are
-exactly what records.task_records gives, field for field, step after step."""
+"""The control loop's /tasks rows (records.task_rows, static fields cached once per mission) say,
+field for field and step after step, what each task is and what the solution gives for it."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 
 from companion.control.ik import MissionIk
-from companion.control.records import task_records, task_rows, task_statics
+from companion.control.records import task_rows, task_statics
 from companion.missions import load_mission
 
 REPO = Path(__file__).resolve().parents[2]
 
 
-def test_task_rows_equal_task_records_at_every_step() -> None:
+def test_task_rows_are_the_tasks_and_their_results_at_every_step() -> None:
     mission = load_mission(REPO / "missions" / "aerial_case1.yaml")
     ik = MissionIk(mission)
     types = {t.name: t.type for t in mission.tasks}
@@ -29,8 +29,13 @@ def test_task_rows_equal_task_records_at_every_step() -> None:
     for k in range(200):
         sol = ik.step(0.01 * k, x, rng.normal(0.0, 0.05, 2))
         rows = task_rows(sol, statics)
-        records = [r.__dict__ for r in task_records(sol, ik.hierarchy.tasks, types)]
-        assert rows == records
+        results = sol.tasks
+        expected = [{"name": t.name, "type": types.get(t.name, type(t).__name__), "role": t.role.name.lower(),
+                     "cooperation": t.cooperation.name.lower(), "priority": int(t.priority),
+                     "value": results[t.name].value.tolist(), "desired": results[t.name].desired.tolist(),
+                     "error": results[t.name].error.tolist(), "active": bool(results[t.name].active)}
+                    for t in ik.hierarchy.tasks]
+        assert rows == expected
         active_seen |= {r["name"] for r in rows if r["active"] and r["role"] == "safety"}
         x = ik.integrate(x, sol.zeta, 0.01)
     assert [r["name"] for r in rows] == [t.name for t in ik.hierarchy.tasks]

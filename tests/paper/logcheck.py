@@ -92,15 +92,19 @@ class MissionLog:
         v = self[name].value[:, 0]
         return np.minimum(v - th["lower_safety"], th["upper_safety"] - v)
 
+    def _truth_with_both_arms(self) -> list[dict]:
+        """The /truth samples that carry all four joints of both arms."""
+        return [m for m in self.log.topic("/truth").messages
+                if all(len(m["joints"][s]["position"]) == 4 for s in ("left", "right"))]
+
     def truth_times_s(self) -> np.ndarray:
-        """The times of the /truth samples that carry both arms' joints (those of
-        :meth:`truth_joint_margins`)."""
-        truth = self.log.topic("/truth").messages
-        return np.array([m["t"] for m in truth if all(len(m["joints"][s]["position"]) == 4 for s in ("left", "right"))])
+        """The times of the /truth samples of :meth:`truth_joint_margins`."""
+        return np.array([m["t"] for m in self._truth_with_both_arms()])
 
     def truth_joint_margins(self) -> dict[str, np.ndarray]:
-        """Per joint-limit task: the safety margin of the servo states logged in /truth."""
-        truth = self.log.topic("/truth").messages
+        """Per joint-limit task: the safety margin of the servo states logged in /truth (the
+        samples that carry both arms' joints, at :meth:`truth_times_s`)."""
+        truth = self._truth_with_both_arms()
         out: dict[str, np.ndarray] = {}
         if not truth:
             return out
@@ -111,13 +115,7 @@ class MissionLog:
             idx = _AERIAL_JOINT_ORDER.index(joint) if joint in _AERIAL_JOINT_ORDER else None
             if idx is None:
                 continue
-            vals = np.array(
-                [
-                    m["joints"][side]["position"][idx]
-                    for m in truth
-                    if all(len(m["joints"][s]["position"]) == 4 for s in ("left", "right"))
-                ]
-            )
+            vals = np.array([m["joints"][side]["position"][idx] for m in truth])
             th = self.thresholds(name)
             out[name] = np.minimum(vals - th["lower_safety"], th["upper_safety"] - vals)
         return out
