@@ -9,9 +9,14 @@ Every draw comes from one seeded numpy Generator.
 The estimator is a deliberate simplification of EKF2, documented here because the companion
 sees its output:
 
-* attitude = truth rotated by a small random error (0.2 deg per axis, white) plus a heading
-  offset that is zero unless external vision with yaw aiding (EKF2_EV_CTRL bit 8) pulls it
-  towards the vision yaw; body rates = truth + gyro white noise (bias assumed estimated).
+* attitude = truth rotated by a small random error plus a heading offset that is zero unless
+  external vision with yaw aiding (EKF2_EV_CTRL bit 8) pulls it towards the vision yaw. The
+  error is a first-order Gauss-Markov process per axis (stationary sigma 0.2 deg, time constant
+  2 s), as an EKF's attitude error is: the gyro integration keeps it smooth, the slow
+  accelerometer and magnetometer corrections bound it. (Before issue 13 it was white, a fresh
+  0.2 deg per axis at every 500 Hz sample: a jitter no EKF outputs, which the attitude loop and
+  the companion's IK both chased.) Body rates = truth + gyro white noise (bias assumed
+  estimated).
 * position/velocity = truth + an error. Without external vision the error is a slow first-order
   Gauss-Markov drift (time constant 60 s, stationary sigma 0.03 m horizontal, 0.05 m vertical:
   a GNSS/baro-aided EKF on a quiet day) plus 5 mm / 1 cm/s white noise. When external vision
@@ -142,7 +147,8 @@ class Imu:
 class Estimator:
     """The EKF2 stand-in (see the module docstring)."""
 
-    ATT_NOISE_RAD = math.radians(0.2)
+    ATT_NOISE_RAD = math.radians(0.2)  # stationary sigma of the attitude error, per axis
+    ATT_ERR_TAU_S = 20.0  # its correlation time
     RATE_NOISE = 3e-3
     DRIFT_TAU_S = 60.0
     DRIFT_SIGMA = (0.03, 0.03, 0.05)
@@ -163,17 +169,27 @@ class Estimator:
         self.velocity_ned = (0.0, 0.0, 0.0)
         self.quaternion_wxyz = (1.0, 0.0, 0.0, 0.0)
         self.angular_velocity_frd = (0.0, 0.0, 0.0)
+        self.att_err: list[float] | None = None  # rad per axis (body), drawn at the first update
 
     def vision_active(self, t_s: float) -> bool:
         """True while external vision is being fused (a sample within the last 0.5 s)."""
         return (t_s - self.last_ev_time_s) <= self.EV_TIMEOUT_S and self.params.get(
             "EKF2_EV_CTRL") != 0
 
-    def update_attitude(self, q_true: tuple, omega_true: tuple) -> None:
-        """Attitude and rates estimate from truth (called at the rate-loop rate)."""
+    def update_attitude(self, q_true: tuple, omega_true: tuple, dt_s: float) -> None:
+        """Attitude and rates estimate from truth (called at the rate-loop rate, every ``dt_s``)."""
         n = self._n.normal
         a = self.ATT_NOISE_RAD
-        ex, ey, ez = a * n(), a * n(), a * n()
+        e = self.att_err
+        if e is None:  # the first sample: from the stationary distribution
+            e = self.att_err = [a * n(), a * n(), a * n()]
+        else:
+            phi = math.exp(-dt_s / self.ATT_ERR_TAU_S)
+            k = a * math.sqrt(1.0 - phi * phi)
+            e[0] = phi * e[0] + k * n()
+            e[1] = phi * e[1] + k * n()
+            e[2] = phi * e[2] + k * n()
+        ex, ey, ez = e
         dq = (1.0, 0.5 * ex, 0.5 * ey, 0.5 * ez)
         q = quat_mul(q_true, dq)
         if self.yaw_offset != 0.0:

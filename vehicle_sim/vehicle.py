@@ -178,7 +178,7 @@ class VehicleSim:
         q_true = ph.quaternion_wxyz()
         w_true = ph.angular_velocity_frd()
         est = self._est
-        est.update_attitude(q_true, w_true)
+        est.update_attitude(q_true, w_true, 1.0 / RATE_LOOP_HZ)
         tick = self._tick
         self._tick += 1
         dt_rate = 1.0 / RATE_LOOP_HZ

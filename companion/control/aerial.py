@@ -21,7 +21,10 @@ LANDING):
    vehicle pose (position from the estimate, roll and pitch the uncontrolled variables of eq. 5
    with their measured rates) and at the commanded joint positions; the controlled velocity is
    integrated into the references (vehicle position within ``MAX_REFERENCE_LEAD_M`` of the
-   measured one, so a slow vehicle does not wind the reference up).
+   measured one, so a slow vehicle does not wind the reference up). With the mission's
+   ``ik.vehicle_pose: reference`` the tasks are evaluated on the references instead, the
+   vehicle's as the joints' (position and yaw integrated, level): the IK is then the kinematic
+   CLIK of eq. 3-5 on its own state, and the vehicle's tracking error is its autopilot's.
 6. ``hold``: the references stay at their values at the end of execution.
 7. ``land``: the arms return to the take-off pose, then AUTO.LAND; the run ends when PX4 has
    auto-disarmed.
@@ -145,6 +148,12 @@ class AerialOptions:
     """Set it to stop the run (Ctrl-C): the vehicle is landed."""
 
 
+def _finite_estimate(est: StateEstimate) -> bool:
+    """The estimate's pose and rates are all finite."""
+    return all(math.isfinite(v) for v in (*est.position_ned, est.roll_rad, est.pitch_rad, est.yaw_rad,
+                                          est.roll_rate_rad_s, est.pitch_rate_rad_s, est.yaw_rate_rad_s))
+
+
 def _min_jerk(s: float) -> float:
     s = min(max(s, 0.0), 1.0)
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
@@ -164,6 +173,7 @@ class AerialRunner:
         on_status: Callable[[dict[str, Any]], None] | None = None,
     ) -> None:
         self.mission = mission
+        self._pose_from_reference = mission.ik.vehicle_pose == "reference"
         self.mission_text = mission_text
         self.mission_path = mission_path
         self.log_path = Path(log_path)
@@ -323,7 +333,16 @@ class AerialRunner:
         return self.estimator.estimate(self._now())
 
     def _state(self, est: StateEstimate, q_left: NDArray[np.float64], q_right: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The paper's state x (eq. 17, NWU/FLU) and the measured uncontrolled rates (eq. 5)."""
+        """The paper's state x (eq. 17, NWU/FLU) and the uncontrolled rates of eq. 5.
+
+        ``ik.vehicle_pose: measured`` (the default): the vehicle's position, attitude and
+        roll/pitch rates from the estimate. ``reference``: the vehicle as the references have
+        it, as the joints always are: position and yaw the integrated setpoints, level (roll and
+        pitch zero, their rates zero), once the setpoints exist (from move_to_start on)."""
+        if self._pose_from_reference and hasattr(self, "_p_ref_nwu"):
+            yaw = frames.yaw_ned_to_nwu(self._yaw_ref_ned)
+            x = np.concatenate([self._p_ref_nwu, [0.0, 0.0, yaw], q_left, q_right])
+            return x, np.zeros(2)
         p = frames.ned_to_nwu(est.position_ned)
         roll, pitch, yaw = frames.euler_ned_frd_to_nwu_flu(est.roll_rad, est.pitch_rad, est.yaw_rad)
         droll, dpitch, _ = frames.euler_ned_frd_to_nwu_flu(est.roll_rate_rad_s, est.pitch_rate_rad_s, est.yaw_rate_rad_s)
@@ -1096,7 +1115,9 @@ class AerialRunner:
             mocap_seq, mocap_arrival = self._mocap_last
             est = self._estimate()
             x, zeta_u = self._state(est, self._q_cmd["left"], self._q_cmd["right"])
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(zeta_u))):
+            # the estimate too: with ik.vehicle_pose reference x does not carry it, the lead
+            # bound below does
+            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(zeta_u)) and _finite_estimate(est)):
                 self._log_state(est)
                 self._guarded(est, estimate_ok=False)  # holds, then lands
                 nxt = self._tick(nxt)
@@ -1111,10 +1132,11 @@ class AerialRunner:
                 # integrate the controlled velocity into the references (eq. 5's zeta_c)
                 v_nwu = zeta[0:3]
                 self._p_ref_nwu = self._p_ref_nwu + v_nwu * self.dt
-                lead = self._p_ref_nwu - x[0:3]
+                p_meas = frames.ned_to_nwu(est.position_ned)
+                lead = self._p_ref_nwu - p_meas
                 n = float(np.linalg.norm(lead))
                 if n > MAX_REFERENCE_LEAD_M:
-                    self._p_ref_nwu = x[0:3] + lead * (MAX_REFERENCE_LEAD_M / n)
+                    self._p_ref_nwu = p_meas + lead * (MAX_REFERENCE_LEAD_M / n)
                 yaw_rate_nwu = float(zeta[i_yaw])
                 self._yaw_ref_ned = frames.wrap_pi(self._yaw_ref_ned - yaw_rate_nwu * self.dt)
                 dq_l, dq_r = zeta[self.left_cols], zeta[self.right_cols]

@@ -330,15 +330,37 @@ def _no_data(ax: Axes, title: str) -> None:
     ax.set_title(title, fontsize=9)
 
 
-def _panel_path(ax3: Axes, s: dict[str, Any] | None, title: str) -> None:
-    """End-effector path: actual solid blue, desired dashed red (Fig. 3 left, Fig. 4 top)."""
+def _truth_path(log: FlightLog, s: dict[str, Any] | None) -> np.ndarray | None:
+    """The real path of the end effector of task ``s`` (``/truth`` through the model; aerial
+    logs only), over the task's time span, in the task's frame: the world for a global pose, the
+    arm base frame for an arm-frame task."""
+    if s is None or s.get("type") not in ("global_pose", "ee_position", "arm_pose") or not log.topic("/truth").messages:
+        return None
+    side = "left" if s["name"].startswith("left") else "right" if s["name"].startswith("right") else None
+    if side is None:
+        return None
+    from companion.flightlog.truth import truth_end_effector
+
+    ee = truth_end_effector(log, side)
+    t = s["t"]
+    w = (ee.t_s >= t[0]) & (ee.t_s <= t[-1]) if t.size else np.zeros(ee.t_s.shape, dtype=bool)
+    if not np.any(w):
+        return None
+    return (ee.position_world_nwu if s["type"] == "global_pose" else ee.position_base)[w]
+
+
+def _panel_path(ax3: Axes, s: dict[str, Any] | None, title: str, truth: np.ndarray | None = None) -> None:
+    """End-effector path: the IK's solid blue, desired dashed red (Fig. 3 left, Fig. 4 top);
+    where the simulated robot really put it (``/truth``) thin green, when the log has it."""
     if s is None or s["value"].shape[1] < 3:
         _no_data(ax3, title)
         return
     v, d = s["value"][:, :3], s["desired"][:, :3]
-    ax3.plot(v[:, 0], v[:, 1], v[:, 2], color="tab:blue", lw=1.5, label="actual")
+    ax3.plot(v[:, 0], v[:, 1], v[:, 2], color="tab:blue", lw=1.5, label="actual (IK)")
     if d.shape[1] >= 3:
         ax3.plot(d[:, 0], d[:, 1], d[:, 2], color="red", ls="--", lw=1.2, label="desired")
+    if truth is not None:
+        ax3.plot(truth[:, 0], truth[:, 1], truth[:, 2], color="tab:green", lw=0.8, label="real (/truth)")
     ax3.set_xlabel("x [m]", fontsize=8)
     ax3.set_ylabel("y [m]", fontsize=8)
     ax3.set_zlabel("z [m]", fontsize=8)
@@ -436,7 +458,7 @@ def fig_paper(log: FlightLog, number: int) -> FigAxes:
         fig = plt.figure(figsize=(15, 5.2))
         gs = fig.add_gridspec(3, 3)
         axes.append(fig.add_subplot(gs[:, 0], projection="3d"))
-        _panel_path(axes[-1], left_ee, "left end-effector path")
+        _panel_path(axes[-1], left_ee, "left end-effector path", _truth_path(log, left_ee))
         axes.append(fig.add_subplot(gs[:, 1]))
         _panel_sets(axes[-1], _pick(series, hier, ("joint_limit",), "right"), hier,
                     "right arm joint positions, limits (red)", "q [rad]")
@@ -455,9 +477,9 @@ def fig_paper(log: FlightLog, number: int) -> FigAxes:
         fig = plt.figure(figsize=(15, 9))
         gs = fig.add_gridspec(4, 3)
         axes.append(fig.add_subplot(gs[0:2, 0], projection="3d"))
-        _panel_path(axes[-1], left_ee, "left end-effector path")
+        _panel_path(axes[-1], left_ee, "left end-effector path (world)", _truth_path(log, left_ee))
         axes.append(fig.add_subplot(gs[0:2, 1], projection="3d"))
-        _panel_path(axes[-1], right_ee, "right end-effector path")
+        _panel_path(axes[-1], right_ee, "right end-effector path (its arm base frame)", _truth_path(log, right_ee))
         axes.append(fig.add_subplot(gs[0:2, 2]))
         _panel_sets(axes[-1], _pick(series, hier, ("joint_limit",), "right"), hier,
                     "right arm joint positions, limits (red)", "q [rad]")

@@ -450,6 +450,24 @@ class Weights(_Model):
     right_arm: Weight = 1.0
 
 
+class IkOptions(_Model):
+    """How the IK closes its loop on the vehicle (aerial platform)."""
+
+    vehicle_pose: Literal["measured", "reference"] = Field(
+        "measured",
+        description=(
+            "the vehicle pose the tasks are evaluated at. 'measured': the estimate (position, yaw, and "
+            "roll and pitch with their rates as eq. 5's uncontrolled variables): the arms compensate "
+            "the vehicle's tracking error and tilt, and where they cannot (a safety task holds them) "
+            "the task loops close through the vehicle's own lag. 'reference': the vehicle as its "
+            "references have it, as the arm joints always are (position and yaw the integrated "
+            "setpoints, level): the CLIK of eq. 3-5 on its own state, with no loop through the "
+            "vehicle's dynamics; the vehicle's tracking error is left to its autopilot and is not "
+            "compensated by the arms"
+        ),
+    )
+
+
 class BasePose(_Model):
     """Initial pose of a ground base (Movo): position (x, y, torso z) in world_nwu and yaw."""
 
@@ -490,6 +508,7 @@ class Mission(_Model):
     rates: Rates = Rates()
     weights: Weights = Weights()
     initial: Initial = Initial()
+    ik: IkOptions = IkOptions()
     tasks: list[TaskSpec] = Field(min_length=1)
     trajectories: dict[str, TrajectorySpec] = Field(default_factory=dict)
     phases: list[PhaseSpec] = Field(min_length=1)

@@ -60,6 +60,7 @@ class SemanticChecker:
         self.tasks()
         self.weights()
         self.initial()
+        self.ik()
         self.phases()
         self.success()
         return self.issues
@@ -310,6 +311,11 @@ class SemanticChecker:
                          f"unknown joint {name!r}; allowed: {', '.join(self.model.joints)}")
             elif not j.lower - 1e-9 <= q <= j.upper + 1e-9:
                 self.err(("initial", "joints", name), f"must be within the joint's range [{j.lower:g}, {j.upper:g}], got {q:g}")
+
+    def ik(self) -> None:
+        if self.m.platform == "movo" and self.m.ik.vehicle_pose != "measured":
+            self.err(("ik", "vehicle_pose"), "applies to aerial_dual_arm only: the movo's base is not a "
+                                             "separate vehicle with its own tracking loop; allowed: measured")
 
     # ---------------------------------------------------------------- phases
     def phases(self) -> None:

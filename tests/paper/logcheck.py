@@ -11,6 +11,7 @@ import numpy as np
 
 from companion.events import EventCode
 from companion.flightlog import FlightLog, read_log
+from companion.flightlog.truth import truth_end_effector
 
 __all__ = ["TaskSeries", "MissionLog", "load"]
 
@@ -119,6 +120,25 @@ class MissionLog:
             th = self.thresholds(name)
             out[name] = np.minimum(vals - th["lower_safety"], th["upper_safety"] - vals)
         return out
+
+    def truth_ee(self, side: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Where the end effector of ``side`` really was (``companion.flightlog.truth``): times,
+        world (NWU) position (n, 3), world rotation (n, 3, 3), position in its arm base frame."""
+        ee = truth_end_effector(self.log, side)
+        return ee.t_s, ee.position_world_nwu, ee.rotation_world_nwu, ee.position_base
+
+    def truth_wall_distance(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Times and the signed distance (m) of the real end effector (:meth:`truth_ee`) from
+        the virtual wall task ``name``'s plane, on the side its normal points to (eq. 23-24:
+        the plane through p1, p2, p3 of the arm base frame, n = (p2 - p1) x (p3 - p1))."""
+        from companion.missions.loader import load_mission_text
+
+        spec = load_mission_text(self.log.mission["text"]).task(name)
+        p1, p2, p3 = (np.asarray(p, dtype=float) for p in (spec.p1, spec.p2, spec.p3))
+        n = np.cross(p2 - p1, p3 - p1)
+        n /= np.linalg.norm(n)
+        t, _pw, _rw, pb = self.truth_ee(spec.arm)
+        return t, (pb - p1) @ n
 
     def active_time_s(self, name: str, t0_s: float = -math.inf, t1_s: float = math.inf) -> float:
         s = self[name]
