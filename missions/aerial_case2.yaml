@@ -3,31 +3,38 @@
 # Section 6.5 of Di Lillo et al., "A Framework for Set-based Kinematic Control of Multi-robot
 # Systems" (second aerial case study, Fig. 4): the left end effector follows a pose path in the
 # world and the right one a position path in its arm base frame; the paths bring the end effectors
-# toward each other until the virtual walls between the arms activate and hold them at the
-# minimum distance. `companion sim missions/aerial_case2.yaml` flies it through the whole stack.
+# toward each other, past the vehicle's mid-plane, so the virtual walls between the arms activate
+# and hold them at the minimum distance to the end. `companion sim missions/aerial_case2.yaml`
+# flies it through the whole stack.
 name: aerial_case2
 description: >
   Hexarotor with the dual arm (section 6.5): joint limits on the 8 arm joints, 4 virtual walls,
   global pose of the left end effector on a path, position of the right end effector on a path
-  (its arm base frame, non-cooperative), centre of mass, manipulability. Both paths cross the
+  (its arm base frame, non-cooperative), centre of mass, manipulability. Both paths end past the
   vehicle's mid-plane, so both walls between the arms activate and hold each end effector 3 cm
-  from it (6 cm apart) until the paths move them back.
+  from it (6 cm apart) until the end; the IK runs on its references (ik.vehicle_pose).
 source: >
   Paper: hierarchy and levels of section 6.5 (levels 1-6 explicit: Table 1 would merge joint
   limits with walls and centre of mass with manipulability); gains of Table 4, second case study
   (joint limits 2, walls 2.5, global position 35, global orientation 7, right end-effector
   position 35, centre of mass 1, manipulability 20); joint ranges of Table 2; the two walls
   between the arms are the same plane seen from each arm (section 6.5).
-  Chosen here (the paper does not give them): both paths (relative to the start: 25 cm toward
-  the mid-plane in 8 s, held, back by 26 s; the left one with the orientation of an inward turn
-  of the shoulder yaw, computed on the model) and the 30 s of execution; joint-limit thresholds
-  (safety 5 deg, activation 10 deg inside Table 2's ranges); wall planes (y_V = 0 between the
-  arms, z_V = -0.10 m below the body; safety 3 cm, activation 6 cm), as
-  companion.models.hierarchies; the initial arm joints (AerialConfiguration.nominal_state());
-  the altitude 1.5 m; base weight 1000 against 1 for the arm joints (section 5.2
-  penalises the base; with 10 the global-pose loop closed through the simulated vehicle
-  oscillates, see aerial_case1.yaml); 100 Hz control, 50 Hz
-  setpoints.
+  Chosen here (the paper does not give them), searched on the kinematic model (the mission's IK
+  in closed loop on its own state, which is what ik.vehicle_pose reference flies) for Fig. 4's
+  claims, then confirmed in the whole stack (issue 13, docs/paper-reproduction.md): the initial
+  arm joints; both paths (relative to the start, minimum jerk to their end at 11.7 s, then held
+  to the end of the 30 s execution): the left one the world pose the left end effector would
+  take if its joints went to (-2.8, 3.3, -107.9, -149.4) deg with the vehicle still, plus 1.5,
+  6.8, 13.1 cm (north, east, down), past its shoulder-yaw and elbow limits and past the
+  mid-plane (the vehicle serves what the held arm cannot: it moves 14-28 cm and yaws 72 deg
+  over the hold); the right one the arm-base-frame position of its joints going
+  to (-14.8, 3.2, 112.5, -68.2) deg plus -23.1, 9.9, 3.4 cm, past the mid-plane; ik.vehicle_pose
+  reference (with the IK on the estimate the left pose, held by the wall, closes its gain-35 loop
+  through the vehicle's lag: the wall toggled and the pose was lost, 89-352 mm); joint-limit
+  thresholds (safety 5 deg, activation 10 deg inside Table 2's ranges); wall planes (y_V = 0
+  between the arms, z_V = -0.10 m below the body; safety 3 cm, activation 6 cm), as
+  companion.models.hierarchies; the altitude 1.5 m; base weight 1000 against 1 for the arm
+  joints (section 5.2 penalises the base); 100 Hz control, 50 Hz setpoints.
 platform: aerial_dual_arm
 
 connection:
@@ -44,15 +51,18 @@ weights:
   right_arm: 1
 
 initial:
-  joints:           # rad; AerialConfiguration.nominal_state(): elbows bent, forearms turned inward
-    left_shoulder_pitch: -0.3
-    left_shoulder_roll: 0.15
-    left_shoulder_yaw: 0.3
-    left_elbow_pitch: -1.2
-    right_shoulder_pitch: -0.3
-    right_shoulder_roll: 0.15
-    right_shoulder_yaw: -0.3
-    right_elbow_pitch: -1.2
+  joints:           # rad (chosen here, see source): [-32.6, 79.8, -65.4, -82.9] and [-65.2, -14.0, -71.3, -61.1] deg
+    left_shoulder_pitch: -0.5697
+    left_shoulder_roll: 1.3934
+    left_shoulder_yaw: -1.1406
+    left_elbow_pitch: -1.4469
+    right_shoulder_pitch: -1.1381
+    right_shoulder_roll: -0.2449
+    right_shoulder_yaw: -1.2445
+    right_elbow_pitch: -1.0669
+
+ik:
+  vehicle_pose: reference   # the tasks on the integrated references, level (see source)
 
 tasks:
   # --- level 1, safety (eq. 20-22): the four joints of both arms (section 6.4 item 1), Table 4 gain 2.
@@ -104,26 +114,25 @@ tasks:
   - {type: manipulability, name: manipulability, priority: 6, gain: 20}
 
 trajectories:
-  left_path:                  # toward the right (east in NED), past the mid-plane: the pose the
-    type: waypoints           # left end effector takes when its shoulder yaw turns from 0.3 to
-    frame: world_ned          # -0.9 rad (the 4-DOF arm cannot move sideways at a fixed
-    relative: true            # orientation, so the path turns the end effector as the arm would)
+  left_path:                  # toward the right (east in NED), past the mid-plane: the world pose
+    type: waypoints           # of a left-arm motion past its shoulder-yaw and elbow limits (see
+    frame: world_ned          # source), reached at 11.7 s and held; the 4-DOF arm cannot turn
+    relative: true            # and move this way at once: the vehicle takes the rest
     interpolation: min_jerk
     waypoints:
       - {t_s: 0.0, position: [0.0, 0.0, 0.0], orientation: {rpy_deg: [0, 0, 0]}}
-      - {t_s: 8.0, position: [-0.063, 0.249, 0.059], orientation: {rpy_deg: [11.1, -18.4, 63.9]}}
-      - {t_s: 18.0, position: [-0.063, 0.249, 0.059], orientation: {rpy_deg: [11.1, -18.4, 63.9]}}
-      - {t_s: 26.0, position: [0.0, 0.0, 0.0], orientation: {rpy_deg: [0, 0, 0]}}
-  right_path:                 # toward the left (+y of the right arm base frame), past the mid-plane
+      - {t_s: 11.7, position: [-0.2558, 0.4234, 0.0022], orientation: {rpy_deg: [-122.2677, 45.3276, 59.7525]}}
+      - {t_s: 30.0, position: [-0.2558, 0.4234, 0.0022], orientation: {rpy_deg: [-122.2677, 45.3276, 59.7525]}}
+  right_path:                 # toward the left (+y of the right arm base frame), past the mid-plane,
+                              # and back and up: its wall holds it short of the end
     type: waypoints
     frame: right_arm_base
     relative: true
     interpolation: min_jerk
     waypoints:
       - {t_s: 0.0, position: [0.0, 0.0, 0.0]}
-      - {t_s: 8.0, position: [0.05, 0.25, 0.0]}
-      - {t_s: 18.0, position: [0.05, 0.25, 0.0]}
-      - {t_s: 26.0, position: [0.0, 0.0, 0.0]}
+      - {t_s: 11.7, position: [-0.6278, 0.4053, -0.2236]}
+      - {t_s: 30.0, position: [-0.6278, 0.4053, -0.2236]}
 
 phases:
   - {type: takeoff, altitude_m: 1.5}

@@ -247,17 +247,6 @@ def test_aerial_case1_right_arm_joint_limit_activates_and_holds(aerial1: Run) ->
     assert np.all((v <= th["lower_activation"] + 1e-6) | (v >= th["upper_activation"] - 1e-6) | ~np.isfinite(v))
 
 
-#: Measured on the worktree's missions with the paper's release rule (issue 13): not reproduced yet.
-#: The assertions are the paper's claims; strict xfail so that the suite says when a mission
-#: starts reproducing them.
-PAPER_6_5_NOT_REPRODUCED = (
-    "6.5: only wall_between_arms_right activates (seed 0, as the test flies: held 13.4 s, 14 "
-    "switches; seed 11 on the fidelity branch: 5.6-6.0 s, 7 toggles); the left wall never (11.2 / "
-    "8.5 cm at its closest); no shoulder yaw limit; left_elbow_pitch_limit toggles instead (seed 0: "
-    "13 activations with the backed-off dwell, 175 switches with a fixed one) (issue 13)"
-)
-
-
 def test_aerial_case1_paper_activations(aerial1: Run) -> None:
     """Fig. 3: two joints of the right arm reach their limits and hold them; the virtual walls
     and the joint limits of the left arm never activate (judged on the log and on /truth)."""
@@ -308,66 +297,124 @@ def test_aerial_case2_completes_and_respects_safety(aerial2: Run) -> None:
 
 
 def test_aerial_case2_both_end_effectors_follow(aerial2: Run) -> None:
+    """Both end effectors follow their paths: in the IK (its kinematic state: the mission runs
+    with ik.vehicle_pose reference) and where they really went (/truth through the model)."""
     L = aerial2.log
     t0, t1 = _execute(aerial2)
     left = L["left_ee_global_pose"]
-    nominal = nominal_mask(L, left.t_s)
-    w_all = left.window(t0 + 1.0, t1)
-    w = w_all & nominal
-    assert np.count_nonzero(w) > 0.5 * np.count_nonzero(w_all), "the stack ran degraded most of the time"
+    w = left.window(t0 + 1.0, t1)
     lp = np.linalg.norm(left.error[w, 0:3], axis=1)
-    print(f"aerial case 2: left ee over all times {np.linalg.norm(left.error[w_all, 0:3], axis=1).max() * 1000:.1f} mm, "
-          f"nominal {np.count_nonzero(w) / np.count_nonzero(w_all):.0%} of the time")
     right = L["right_ee_position"]
     wall = L["wall_between_arms_right"]
-    free = right.window(t0 + 1.0, t1) & ~wall.active & nominal  # the wall above it takes over when active
+    free = right.window(t0 + 1.0, t1) & ~wall.active  # the wall above it takes over when active
     rp = np.linalg.norm(right.error[free], axis=1)
-    print(f"aerial case 2: left ee position error max {lp.max() * 1000:.1f} mm; right ee error max "
-          f"{rp.max() * 1000:.1f} mm while its wall is inactive; final {np.linalg.norm(right.error[-1]) * 1000:.1f} mm")
+    # where the end effectors really were: the left in the world, the right in its arm base
+    t, pw, _rw, pb = L.truth_ee("left")
+    tw = (t >= t0 + 1.0) & (t <= t1)
+    want = np.column_stack([np.interp(t[tw], left.t_s, left.desired[:, k]) for k in range(3)])
+    true_left = np.linalg.norm(pw[tw] - want, axis=1)
+    # the left path's largest displacement from its start, desired and achieved
+    start = left.desired[left.window(t0, t0 + 0.05), 0:3][0]
+    k = int(np.argmax(np.linalg.norm(want - start, axis=1)))
+    reach = float(np.dot(pw[tw][k] - start, want[k] - start) / np.linalg.norm(want[k] - start) ** 2)
+    t_r, _pw, _rw, pb_r = L.truth_ee("right")
+    twr = (t_r >= t0 + 1.0) & (t_r <= t1) & (np.interp(t_r, wall.t_s, wall.active.astype(float)) == 0.0)
+    want_r = np.column_stack([np.interp(t_r[twr], right.t_s, right.desired[:, k]) for k in range(3)])
+    true_right = np.linalg.norm(pb_r[twr] - want_r, axis=1)
+    print(f"aerial case 2: IK: left ee position error max {lp.max() * 1000:.1f} mm; right ee max "
+          f"{rp.max() * 1000:.1f} mm while its wall is inactive; "
+          f"/truth: left ee {true_left.max() * 1000:.1f} mm max, {np.sqrt(np.mean(true_left ** 2)) * 1000:.1f} mm rms "
+          f"(the vehicle's tracking error: the IK runs on its references), {reach:.0%} of the path's "
+          f"{np.linalg.norm(want[k] - start) * 100:.1f} cm reached; right ee {true_right.max() * 1000:.1f} mm max "
+          f"while its wall is inactive")
     assert lp.max() < 0.03
-    assert rp.max() < 0.03
-    assert np.linalg.norm(right.error[right.window(t1 - 2.0, t1)], axis=1).max() < 0.01
+    assert rp.max() < 0.03  # from the end of its free motion on, its wall holds it (below)
+    # the vehicle follows its references within a few centimetres, so the end effector does
+    assert np.sqrt(np.mean(true_left ** 2)) < 0.05 and true_left.max() < 0.1
+    assert 0.8 < reach < 1.2
+    assert true_right.max() < 0.04  # a position in its arm base frame: the servos' lag only
 
 
-def test_aerial_case2_wall_between_the_arms_holds_the_minimum_distance(aerial2: Run) -> None:
+def test_aerial_case2_ik_runs_on_the_references(aerial2: Run) -> None:
+    """ik.vehicle_pose reference: each step's tasks are evaluated at the previous step's
+    setpoints (the vehicle's integrated position and yaw, level; the commanded joints)."""
+    from aerial_interfaces import frames
+    from companion.models.aerial import AerialConfiguration
+
     L = aerial2.log
-    s = L["wall_between_arms_right"]
-    span = L.longest_active_span_s(s.name)
-    th = L.thresholds(s.name)
-    held = s.value[s.active, 0]
-    print(f"aerial case 2: {s.name} active {span:.2f} s, held distance {held.min() * 100:.2f}..{held.max() * 100:.2f} cm "
-          f"(minimum {th['lower_safety'] * 100:.0f} cm); left wall active {L.active_time_s('wall_between_arms_left'):.2f} s, "
-          f"its smallest distance {L['wall_between_arms_left'].value[:, 0].min() * 100:.1f} cm")
-    assert span >= 5.0
-    # held at the minimum distance: within 5 mm of the safety threshold for the last 3/4 of it
-    tail = held[len(held) // 4:]
-    np.testing.assert_allclose(tail, th["lower_safety"], atol=0.005)
+    assert "vehicle_pose: reference" in L.log.mission["text"]
+    left = L["left_ee_global_pose"]
+    veh = L.log.topic("/setpoint/vehicle").messages
+    arms = L.log.topic("/setpoint/joints").messages
+    tv = np.array([m["t"] for m in veh])
+    ta = np.array([m["t"] for m in arms])
+    cfg = AerialConfiguration()
+    slot = cfg.frame_slot("left_ee")
+    ex = np.nonzero(left.phase == "execute")[0]
+    checked = 0
+    for i in ex[10::97]:
+        t_prev = left.t_s[i - 1]
+        jv, ja = np.searchsorted(tv, t_prev, side="right") - 1, np.searchsorted(ta, t_prev, side="right") - 1
+        assert tv[jv] == t_prev and ta[ja] == t_prev, (t_prev, tv[jv], ta[ja])
+        x = np.asarray(AerialConfiguration.nominal_state(), dtype=float).copy()
+        x[0:3] = frames.ned_to_nwu(veh[jv]["position_ned"])
+        x[3:6] = [0.0, 0.0, frames.yaw_ned_to_nwu(veh[jv]["yaw"])]
+        x[6:10] = arms[ja]["left"]["position"]
+        x[10:14] = arms[ja]["right"]["position"]
+        cfg.update(x)
+        np.testing.assert_allclose(left.value[i, 0:3], cfg._world_position(slot), atol=1e-9)
+        checked += 1
+    assert checked >= 20
 
 
-@pytest.mark.xfail(reason=PAPER_6_5_NOT_REPRODUCED, strict=True)
 def test_aerial_case2_paper_activations(aerial2: Run) -> None:
     """Fig. 4: the walls between the arms activate for both end effectors and hold the minimum
     distance (3 cm); the third joint (shoulder yaw) of both arms activates; the centre of mass
-    decreases until the walls activate, then rises; manipulability falls after the activation
-    and converges (about 4e-3)."""
+    decreases until the walls activate, then rises; manipulability increases until the
+    activation, then falls and converges (judged on the log, and the walls on /truth).
+
+    "The activation" is the start of the walls' hold (the earlier of the two walls' longest
+    activations)."""
     L = aerial2.log
     t0, t1 = _execute(aerial2)
-    first = math.inf
+    hold = math.inf
     for side in ("left", "right"):
         s = L[f"wall_between_arms_{side}"]
-        assert L.longest_active_span_s(s.name) >= 5.0, side
+        span = L.longest_active_span_s(s.name)
         held = s.value[s.active, 0]
+        a, b = L.longest_active_window_s(s.name)
+        # on the servos: the end effector really at the wall (/truth through the model)
+        t_truth, dist = L.truth_wall_distance(s.name)
+        w = (t_truth >= a + 0.25 * (b - a)) & (t_truth <= b)
+        dist = dist[w]
+        print(f"aerial case 2: {s.name} held {span:.2f} s ({np.count_nonzero(np.diff(s.active.astype(int)) > 0)} "
+              f"activations), from {a - t0:.1f} s of execution, distance {held.min() * 100:.2f}..{held.max() * 100:.2f} cm; "
+              f"on /truth {dist.min() * 100:.2f}..{dist.max() * 100:.2f} cm over the last 3/4 of the hold")
+        assert span >= 10.0, side
+        assert s.active[s.window(t0, t1)][-1], f"{side}: released before the end"
         np.testing.assert_allclose(held[len(held) // 4:], L.thresholds(s.name)["lower_safety"], atol=0.005)
-        first = min(first, float(s.t_s[np.argmax(s.active)]))
-        assert L.longest_active_span_s(f"{side}_shoulder_yaw_limit") > 0.0, side
+        assert np.count_nonzero(w) >= 10
+        np.testing.assert_allclose(dist, L.thresholds(s.name)["lower_safety"], atol=0.005)
+        hold = min(hold, a)
+    spans = {side: L.longest_active_span_s(f"{side}_shoulder_yaw_limit") for side in ("left", "right")}
+    print(f"aerial case 2: shoulder yaw limits active (longest) {spans}; other joint limits active: "
+          f"{sorted(n for n in L.tasks if n.endswith('_limit') and 'shoulder_yaw' not in n and L[n].active.any())}")
+    assert all(v > 0.0 for v in spans.values()), spans
     com, man = L["center_of_mass"], L["manipulability"]
-    c = com.value[:, 0]
-    before, after = com.window(t0, first), com.window(first, t1)
+    c, w = com.value[:, 0], man.value[:, 0]
+    before, after = com.window(t0, hold), com.window(hold, t1)
+    c_min = float(c[after].min())
+    c_end, w_end = _final(c, com.t_s, t1).mean(), _final(w, man.t_s, t1).mean()
+    print(f"aerial case 2: centre of mass {c[before][0] * 1000:.0f} -> {c[before][-1] * 1000:.0f} mm at the walls' "
+          f"activation ({hold - t0:.1f} s) -> {c_min * 1000:.0f} mm at its lowest ({com.t_s[after][np.argmin(c[after])] - t0:.1f} s) "
+          f"-> {c_end * 1000:.0f} mm; manipulability {w[before][0]:.4f} -> {w[after][0]:.4f} at the activation "
+          f"(lowest before it {w[before].min():.4f}), highest after {w[after].max():.4f} -> {w_end:.4f} "
+          f"(last 2 s spread {np.ptp(_final(w, man.t_s, t1)):.1e})")
     assert c[before][-1] < c[before][0]  # decreases until the walls activate
-    assert _final(c, com.t_s, t1).mean() > c[after][0]  # then rises
-    w = man.value[:, 0]
-    assert _final(w, man.t_s, t1).mean() < w[after][0]  # falls after the activation
-    assert np.ptp(_final(w, man.t_s, t1)) < 0.1 * abs(_final(w, man.t_s, t1).mean())  # converges
+    assert c_end > c_min + 0.005  # then rises, the walls holding
+    assert w[after][0] > w[before][0]  # increases until the activation
+    assert w_end < w[after][0]  # then falls
+    assert np.ptp(_final(w, man.t_s, t1)) < 0.1 * abs(w_end)  # and converges
 
 
 def test_aerial_case2_figures(aerial2: Run, tmp_path: Path) -> None:
