@@ -1,4 +1,5 @@
-"""`companion mission check|schema`: validate a mission without flying, print its JSON Schema.
+"""`companion mission check|preview|schema`: validate a mission without flying, run its IK on the
+kinematic model, print its JSON Schema.
 
 The mission modules are imported inside the commands, so `companion --help` and the other
 commands do not pay for pydantic and the IK package at start-up."""
@@ -49,6 +50,28 @@ def check(
     for line in summarize(mission):
         typer.echo(line)
     typer.echo(f"{file}: valid")
+
+
+@app.command("preview")
+def preview(
+    file: Annotated[Path, typer.Argument(help="mission YAML file")],
+) -> None:
+    """Run FILE's execute and hold phases through its IK on the kinematic model (the IK's own
+    state integrated exactly: no vehicle, servos or estimator) and print which set-based tasks
+    activate, for how long, and the task errors. Seconds, not a flight: for trying paths, targets
+    and initial joints. An aerial mission with `ik.vehicle_pose: reference` flies this same IK."""
+    from companion.control.preview import preview_mission
+    from companion.missions.issues import MissionError
+    from companion.missions.loader import load_mission
+
+    try:
+        mission = load_mission(file)
+    except MissionError as e:
+        for issue in e.issues:
+            typer.echo(str(issue), err=True)
+        raise typer.Exit(2) from None
+    for line in preview_mission(mission).lines():
+        typer.echo(line)
 
 
 @app.command("schema")

@@ -367,6 +367,23 @@ def test_aerial_case2_ik_runs_on_the_references(aerial2: Run) -> None:
     assert checked >= 20
 
 
+def test_aerial_case2_flies_its_preview(aerial2: Run) -> None:
+    """With ik.vehicle_pose reference the stack's IK is the kinematic model's: the flight's
+    set-based activations are `companion mission preview`'s, step for step."""
+    from companion.control.preview import preview_mission
+
+    L = aerial2.log
+    p = preview_mission(load_mission_text(L.log.mission["text"]))
+    t0 = L.t_exec0_s
+    for s in p.set_tasks:
+        got = L[s.name]
+        n_act = int(np.count_nonzero(np.diff(got.active.astype(int)) > 0) + int(got.active[0]))
+        first = float(got.t_s[np.argmax(got.active)] - t0) if got.active.any() else None
+        assert n_act == s.activations, (s, n_act)
+        assert abs(L.longest_active_span_s(s.name) - s.longest_s) < 0.011, (s, L.longest_active_span_s(s.name))
+        assert (first is None) == (s.first_s is None) and (first is None or abs(first - s.first_s) < 0.011), (s, first)
+
+
 def test_aerial_case2_paper_activations(aerial2: Run) -> None:
     """Fig. 4: the walls between the arms activate for both end effectors and hold the minimum
     distance (3 cm); the third joint (shoulder yaw) of both arms activates; the centre of mass
