@@ -321,6 +321,10 @@ def test_aerial_case2_both_end_effectors_follow(aerial2: Run) -> None:
     twr = (t_r >= t0 + 1.0) & (t_r <= t1) & (np.interp(t_r, wall.t_s, wall.active.astype(float)) == 0.0)
     want_r = np.column_stack([np.interp(t_r[twr], right.t_s, right.desired[:, k]) for k in range(3)])
     true_right = np.linalg.norm(pb_r[twr] - want_r, axis=1)
+    lo = np.linalg.norm(left.error[w, 3:6], axis=1)
+    print(f"aerial case 2: IK: left ee orientation error max {lo.max():.3f}, at the end "
+          f"{np.linalg.norm(left.error[left.window(t0, t1), 3:6], axis=1)[-1]:.4f} (the path is judged on position, "
+          f"as Fig. 4 plots it)")
     print(f"aerial case 2: IK: left ee position error max {lp.max() * 1000:.1f} mm; right ee max "
           f"{rp.max() * 1000:.1f} mm while its wall is inactive; "
           f"/truth: left ee {true_left.max() * 1000:.1f} mm max, {np.sqrt(np.mean(true_left ** 2)) * 1000:.1f} mm rms "
