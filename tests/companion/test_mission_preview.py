@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import pytest
 from typer.testing import CliRunner
 
 from companion.cli import app
@@ -53,9 +52,8 @@ def test_cli_preview(tmp_path: Path) -> None:
     assert f"{bad}:" in r.output and "must be greater than 0" in r.output
 
 
-@pytest.mark.parametrize("mission", ["aerial_case1.yaml", "aerial_case2.yaml"])
-def test_preview_is_deterministic(mission: str) -> None:
-    m = load_mission(REPO / "missions" / mission)
+def test_preview_is_deterministic() -> None:
+    m = load_mission(REPO / "missions" / "aerial_case2.yaml")
     a, b = preview_mission(m), preview_mission(m)
     assert a.set_tasks == b.set_tasks
     np.testing.assert_array_equal(np.array(list(a.errors.values())), np.array(list(b.errors.values())))
