@@ -421,6 +421,10 @@ def test_aerial_case2_paper_activations(aerial2: Run) -> None:
     print(f"aerial case 2: shoulder yaw limits active (longest) {spans}; other joint limits active: "
           f"{sorted(n for n in L.tasks if n.endswith('_limit') and 'shoulder_yaw' not in n and L[n].active.any())}")
     assert all(v > 0.0 for v in spans.values()), spans
+    truth = L.truth_joint_margins()  # on the servos: each shoulder yaw reaches its limit too
+    reached = {side: float(truth[f"{side}_shoulder_yaw_limit"].min()) for side in ("left", "right")}
+    print(f"aerial case 2: /truth shoulder yaws' closest approach to their safety thresholds (rad): {reached}")
+    assert all(0.0 - AERIAL_SAFETY_TOL <= v < 0.01 for v in reached.values()), reached
     com, man = L["center_of_mass"], L["manipulability"]
     c, w = com.value[:, 0], man.value[:, 0]
     before, after = com.window(t0, hold), com.window(hold, t1)
