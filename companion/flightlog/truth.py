@@ -72,8 +72,7 @@ def truth_end_effector(log: FlightLog, side: str) -> TruthEndEffector:
             for s in ("left", "right"):
                 x[cols[s]] = m["joints"][s]["position"]
             cfg.update(x)
-            pw[k] = cfg._world_position(slot)
-            rw[k] = cfg._world_rotation(slot)
+            pw[k], rw[k] = cfg.frame_world_pose(slot)
             p_b, r_b = cfg.base_frame_pose(f"{side}_arm_base")
             pb[k] = r_b.T @ (pw[k] - p_b)
     return TruthEndEffector(t, pw, rw, pb)

@@ -545,6 +545,10 @@ class RobotConfiguration:
         rv = self.vehicle_rotation
         return self.vehicle_position + rv @ p_v, rv @ r_v
 
+    def frame_world_pose(self, slot: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """World (p, R) of tracked frame ``slot`` at the current state (copies)."""
+        return self._world_position(slot).copy(), self._world_rotation(slot).copy()
+
     def frame_position_in_vehicle(self, slot: int) -> NDArray[np.float64]:
         """Position of tracked frame ``slot`` in the vehicle frame, m."""
         return self._v_pos[slot].copy()

@@ -366,7 +366,7 @@ def test_aerial_case2_ik_runs_on_the_references(aerial2: Run) -> None:
         x[6:10] = arms[ja]["left"]["position"]
         x[10:14] = arms[ja]["right"]["position"]
         cfg.update(x)
-        np.testing.assert_allclose(left.value[i, 0:3], cfg._world_position(slot), atol=1e-9)
+        np.testing.assert_allclose(left.value[i, 0:3], cfg.frame_world_pose(slot)[0], atol=1e-9)
         checked += 1
     assert checked >= 20
 

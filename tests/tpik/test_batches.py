@@ -150,3 +150,23 @@ def test_center_of_mass_kernel_equals_numpy():
             ref = task.evaluate_numpy(config)
             for a, b in zip(got, (ref.value, ref.error, ref.jacobian), strict=True):
                 np.testing.assert_allclose(a, b, atol=1e-13)
+
+
+def test_frame_world_pose_is_pinocchios_placement():
+    # the public accessor against Pinocchio's own forward kinematics of the same configuration
+    import pinocchio as pin
+
+    rng = np.random.default_rng(8)
+    config = AerialConfiguration()
+    slot = config.frame_slot("left_ee")
+    for _ in range(5):
+        x = config.random_state(rng)
+        config.update(x)
+        p, r = config.frame_world_pose(slot)
+        data = config.model.createData()
+        pin.framesForwardKinematics(config.model, data, config.pinocchio_configuration())
+        oMf = data.oMf[config.model.getFrameId("left_ee")]
+        np.testing.assert_allclose(p, oMf.translation, atol=1e-12)
+        np.testing.assert_allclose(r, oMf.rotation, atol=1e-12)
+        p[0] += 1.0  # a copy: the configuration is not changed through it
+        np.testing.assert_allclose(config.frame_world_pose(slot)[0], oMf.translation, atol=1e-12)
