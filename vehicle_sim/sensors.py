@@ -12,7 +12,7 @@ sees its output:
 * attitude = truth rotated by a small random error plus a heading offset that is zero unless
   external vision with yaw aiding (EKF2_EV_CTRL bit 8) pulls it towards the vision yaw. The
   error is a first-order Gauss-Markov process per axis (stationary sigma 0.2 deg, time constant
-  2 s), as an EKF's attitude error is: the gyro integration keeps it smooth, the slow
+  20 s), as an EKF's attitude error is: the gyro integration keeps it smooth, the slow
   accelerometer and magnetometer corrections bound it. (Before issue 13 it was white, a fresh
   0.2 deg per axis at every 500 Hz sample: a jitter no EKF outputs, which the attitude loop and
   the companion's IK both chased.) Body rates = truth + gyro white noise (bias assumed

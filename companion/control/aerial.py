@@ -148,12 +148,6 @@ class AerialOptions:
     """Set it to stop the run (Ctrl-C): the vehicle is landed."""
 
 
-def _finite_estimate(est: StateEstimate) -> bool:
-    """The estimate's pose and rates are all finite."""
-    return all(math.isfinite(v) for v in (*est.position_ned, est.roll_rad, est.pitch_rad, est.yaw_rad,
-                                          est.roll_rate_rad_s, est.pitch_rate_rad_s, est.yaw_rate_rad_s))
-
-
 def _min_jerk(s: float) -> float:
     s = min(max(s, 0.0), 1.0)
     return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
@@ -333,21 +327,24 @@ class AerialRunner:
         return self.estimator.estimate(self._now())
 
     def _state(self, est: StateEstimate, q_left: NDArray[np.float64], q_right: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        """The paper's state x (eq. 17, NWU/FLU) and the uncontrolled rates of eq. 5.
-
-        ``ik.vehicle_pose: measured`` (the default): the vehicle's position, attitude and
-        roll/pitch rates from the estimate. ``reference``: the vehicle as the references have
-        it, as the joints always are: position and yaw the integrated setpoints, level (roll and
-        pitch zero, their rates zero), once the setpoints exist (from move_to_start on)."""
-        if self._pose_from_reference and hasattr(self, "_p_ref_nwu"):
-            yaw = frames.yaw_ned_to_nwu(self._yaw_ref_ned)
-            x = np.concatenate([self._p_ref_nwu, [0.0, 0.0, yaw], q_left, q_right])
-            return x, np.zeros(2)
+        """The paper's state x (eq. 17, NWU/FLU) and the measured uncontrolled rates (eq. 5)."""
         p = frames.ned_to_nwu(est.position_ned)
         roll, pitch, yaw = frames.euler_ned_frd_to_nwu_flu(est.roll_rad, est.pitch_rad, est.yaw_rad)
         droll, dpitch, _ = frames.euler_ned_frd_to_nwu_flu(est.roll_rate_rad_s, est.pitch_rate_rad_s, est.yaw_rate_rad_s)
         x = np.concatenate([p, [roll, pitch, yaw], q_left, q_right])
         return x, np.array([droll, dpitch])
+
+    def _ik_input(self, x: NDArray[np.float64], zeta_u: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """What the IK is given, from the measured (x, zeta_u) of :meth:`_state`: those with
+        ``ik.vehicle_pose: measured`` (the default); with ``reference`` the vehicle as the
+        references have it, as the joints always are: position and yaw the integrated setpoints,
+        level (roll, pitch and their rates zero), once the setpoints exist (from move_to_start)."""
+        if not (self._pose_from_reference and hasattr(self, "_p_ref_nwu")):
+            return x, zeta_u
+        x_ref = x.copy()
+        x_ref[0:3] = self._p_ref_nwu
+        x_ref[3:6] = (0.0, 0.0, frames.yaw_ned_to_nwu(self._yaw_ref_ned))
+        return x_ref, np.zeros_like(zeta_u)
 
     def _measured_joints(self, side: str) -> NDArray[np.float64] | None:
         return self.arms.joint_positions(side)
@@ -1097,7 +1094,7 @@ class AerialRunner:
         cfg = ik.config
         if not hasattr(self, "_t_exec"):
             est = self._estimate()
-            x, _ = self._state(est, self._q_cmd["left"], self._q_cmd["right"])
+            x, _ = self._ik_input(*self._state(est, self._q_cmd["left"], self._q_cmd["right"]))
             ik.start_execution(x)
             self._t_exec = 0.0
         rec = self.recorder
@@ -1115,14 +1112,12 @@ class AerialRunner:
             mocap_seq, mocap_arrival = self._mocap_last
             est = self._estimate()
             x, zeta_u = self._state(est, self._q_cmd["left"], self._q_cmd["right"])
-            # the estimate too: with ik.vehicle_pose reference x does not carry it, the lead
-            # bound below does
-            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(zeta_u)) and _finite_estimate(est)):
+            if not (np.all(np.isfinite(x)) and np.all(np.isfinite(zeta_u))):
                 self._log_state(est)
                 self._guarded(est, estimate_ok=False)  # holds, then lands
                 nxt = self._tick(nxt)
                 continue
-            sol = ik.step(self._t_exec, x, zeta_u)
+            sol = ik.step(self._t_exec, *self._ik_input(x, zeta_u))
             margins = safety_margins(sol, ik.hierarchy.tasks)
             margin = min(margins.values(), default=math.inf)
             commanding = self._guarded(est, margin)
@@ -1132,11 +1127,10 @@ class AerialRunner:
                 # integrate the controlled velocity into the references (eq. 5's zeta_c)
                 v_nwu = zeta[0:3]
                 self._p_ref_nwu = self._p_ref_nwu + v_nwu * self.dt
-                p_meas = frames.ned_to_nwu(est.position_ned)
-                lead = self._p_ref_nwu - p_meas
+                lead = self._p_ref_nwu - x[0:3]
                 n = float(np.linalg.norm(lead))
                 if n > MAX_REFERENCE_LEAD_M:
-                    self._p_ref_nwu = p_meas + lead * (MAX_REFERENCE_LEAD_M / n)
+                    self._p_ref_nwu = x[0:3] + lead * (MAX_REFERENCE_LEAD_M / n)
                 yaw_rate_nwu = float(zeta[i_yaw])
                 self._yaw_ref_ned = frames.wrap_pi(self._yaw_ref_ned - yaw_rate_nwu * self.dt)
                 dq_l, dq_r = zeta[self.left_cols], zeta[self.right_cols]

@@ -45,9 +45,10 @@ class Preview:
     duration_s: float
     steps: int
     set_tasks: list[SetTaskSummary] = field(default_factory=list)
-    #: per non-set task: (largest error norm after the first second, final error norm)
+    #: per operational task: (largest error norm after the first second of execution, or over
+    #: the whole run if it is shorter; final error norm)
     errors: dict[str, tuple[float, float]] = field(default_factory=dict)
-    #: per optimization task: (first value, final value)
+    #: manipulability and centre of mass: (first value, final value)
     values: dict[str, tuple[float, float]] = field(default_factory=dict)
 
     def lines(self) -> list[str]:
@@ -101,8 +102,10 @@ def preview_mission(mission: S.Mission) -> Preview:
     count = {n: 0 for n in names}
     first: dict[str, float | None] = dict.fromkeys(names)
     prev: set[str] = set()
-    errors: dict[str, list[float]] = {}
-    values: dict[str, list[float]] = {}
+    err_max: dict[str, float] = {}  # after the first second of execution
+    err_all: dict[str, float] = {}
+    err_final: dict[str, float] = {}
+    values: dict[str, tuple[float, float]] = {}
     t_exec, steps = 0.0, 0
     kinds = {t.name: t.type for t in mission.tasks}
     for phase in mission.phases:
@@ -126,10 +129,16 @@ def preview_mission(mission: S.Mission) -> Preview:
                 if t.is_set_based:
                     continue
                 r = sol.tasks[t.name]
-                if kinds.get(t.name) in ("manipulability", "center_of_mass"):
-                    values.setdefault(t.name, []).append(float(r.value[0]))
-                elif t_exec >= 1.0 or not errors.get(t.name):
-                    errors.setdefault(t.name, []).append(float(np.linalg.norm(r.error)))
+                n = t.name
+                if kinds.get(n) in ("manipulability", "center_of_mass"):
+                    v = float(r.value[0])
+                    values[n] = (values[n][0] if n in values else v, v)
+                    continue
+                e = float(np.linalg.norm(r.error))
+                err_final[n] = e
+                err_all[n] = max(err_all.get(n, 0.0), e)
+                if t_exec >= 1.0:
+                    err_max[n] = max(err_max.get(n, 0.0), e)
             x = ik.integrate(x, sol.zeta, dt)
             if phase.type == "execute":
                 t_exec += dt
@@ -139,6 +148,6 @@ def preview_mission(mission: S.Mission) -> Preview:
         duration_s=steps * dt,
         steps=steps,
         set_tasks=[SetTaskSummary(n, count[n], longest[n] * dt, first[n], n in prev) for n in names],
-        errors={n: (max(e[1:] or e), e[-1]) for n, e in errors.items()},
-        values={n: (v[0], v[-1]) for n, v in values.items()},
+        errors={n: (err_max.get(n, err_all[n]), e) for n, e in err_final.items()},
+        values=values,
     )

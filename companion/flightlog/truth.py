@@ -17,12 +17,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from aerial_interfaces import frames
+from aerial_interfaces.arm_protocol import JOINT_NAMES, urdf_joint_names
 from companion.flightlog.reader import FlightLog
 
-__all__ = ["TruthEndEffector", "truth_end_effector", "ARM_JOINT_ORDER"]
-
-#: The order of each arm's joints in ``/truth`` (and in the arm protocol).
-ARM_JOINT_ORDER = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow_pitch")
+__all__ = ["TruthEndEffector", "truth_end_effector", "truth_with_both_arms"]
 
 
 @dataclass(frozen=True)
@@ -46,10 +44,11 @@ def _model() -> Any:
     return AerialConfiguration()
 
 
-def _with_both_arms(log: FlightLog) -> list[dict[str, Any]]:
+def truth_with_both_arms(log: FlightLog) -> list[dict[str, Any]]:
+    """The ``/truth`` samples that carry both arms' joints (in the arm protocol's
+    ``JOINT_NAMES`` order)."""
     return [m for m in log.topic("/truth").messages
-            if m.get("position_ned") and m.get("quaternion_wxyz")
-            and all(len(m["joints"][s]["position"]) == len(ARM_JOINT_ORDER) for s in ("left", "right"))]
+            if all(len(m["joints"][s]["position"]) == len(JOINT_NAMES) for s in ("left", "right"))]
 
 
 def truth_end_effector(log: FlightLog, side: str) -> TruthEndEffector:
@@ -57,7 +56,7 @@ def truth_end_effector(log: FlightLog, side: str) -> TruthEndEffector:
     log has none, e.g. a Movo's or a real flight's)."""
     if side not in ("left", "right"):
         raise ValueError(f"side must be 'left' or 'right', got {side!r}")
-    truth = _with_both_arms(log)
+    truth = [m for m in truth_with_both_arms(log) if m.get("position_ned") and m.get("quaternion_wxyz")]
     n = len(truth)
     t = np.array([m["t"] for m in truth], dtype=float)
     pw, rw, pb = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3))
@@ -65,7 +64,7 @@ def truth_end_effector(log: FlightLog, side: str) -> TruthEndEffector:
         cfg = _model()
         slot = cfg.frame_slot(f"{side}_ee")
         x = np.asarray(type(cfg).nominal_state(), dtype=float).copy()
-        cols = {s: [cfg.state_index(f"{s}_{j}") for j in ARM_JOINT_ORDER] for s in ("left", "right")}
+        cols = {s: [cfg.state_index(j) for j in urdf_joint_names(s)] for s in ("left", "right")}
         for k, m in enumerate(truth):
             x[0:3] = frames.ned_to_nwu(m["position_ned"])
             x[3:6] = frames.euler_ned_frd_to_nwu_flu(*frames.quat_to_euler_zyx(m["quaternion_wxyz"]))

@@ -9,9 +9,10 @@ from pathlib import Path
 
 import numpy as np
 
+from aerial_interfaces.arm_protocol import JOINT_NAMES
 from companion.events import EventCode
 from companion.flightlog import FlightLog, read_log
-from companion.flightlog.truth import truth_end_effector
+from companion.flightlog.truth import truth_end_effector, truth_with_both_arms
 
 __all__ = ["TaskSeries", "MissionLog", "load"]
 
@@ -93,19 +94,14 @@ class MissionLog:
         v = self[name].value[:, 0]
         return np.minimum(v - th["lower_safety"], th["upper_safety"] - v)
 
-    def _truth_with_both_arms(self) -> list[dict]:
-        """The /truth samples that carry all four joints of both arms."""
-        return [m for m in self.log.topic("/truth").messages
-                if all(len(m["joints"][s]["position"]) == 4 for s in ("left", "right"))]
-
     def truth_times_s(self) -> np.ndarray:
         """The times of the /truth samples of :meth:`truth_joint_margins`."""
-        return np.array([m["t"] for m in self._truth_with_both_arms()])
+        return np.array([m["t"] for m in truth_with_both_arms(self.log)])
 
     def truth_joint_margins(self) -> dict[str, np.ndarray]:
         """Per joint-limit task: the safety margin of the servo states logged in /truth (the
         samples that carry both arms' joints, at :meth:`truth_times_s`)."""
-        truth = self._truth_with_both_arms()
+        truth = truth_with_both_arms(self.log)
         out: dict[str, np.ndarray] = {}
         if not truth:
             return out
@@ -113,7 +109,7 @@ class MissionLog:
             if h.get("type") != "joint_limit":
                 continue
             side, _, joint = h["joint"].partition("_")
-            idx = _AERIAL_JOINT_ORDER.index(joint) if joint in _AERIAL_JOINT_ORDER else None
+            idx = JOINT_NAMES.index(joint) if joint in JOINT_NAMES else None
             if idx is None:
                 continue
             vals = np.array([m["joints"][side]["position"][idx] for m in truth])
@@ -168,9 +164,6 @@ class MissionLog:
         if best == 0:
             return math.nan, math.nan
         return float(s.t_s[best_end - best + 1]), float(s.t_s[best_end])
-
-
-_AERIAL_JOINT_ORDER = ("shoulder_pitch", "shoulder_roll", "shoulder_yaw", "elbow_pitch")
 
 
 def load(path: str | Path) -> MissionLog:
